@@ -16,7 +16,7 @@ import numpy as np
 from trajcheck.ingest.channels import Piece
 
 if TYPE_CHECKING:
-    from trajcheck.simulate.kinematics import CenterOfMass
+    from trajcheck.core.kinematics import CenterOfMass
 
 #: Samples per forward-kinematics batch: bounds the (B, links, 4, 4) intermediates.
 BATCH = 4096
@@ -27,7 +27,7 @@ COM_FRAME_STANCE = "stance_foot"
 
 @functools.cache
 def _model(device: str | None) -> CenterOfMass:
-    from trajcheck.simulate.kinematics import CenterOfMass  # torch loads only when needed
+    from trajcheck.core.kinematics import CenterOfMass  # torch loads only when needed
 
     return CenterOfMass(device=device)
 
@@ -100,7 +100,7 @@ def _quat_mul(a, b):  # type: ignore[no-untyped-def]
 def _world(model: CenterOfMass, q, qd, base, twist_in_child: bool):  # type: ignore[no-untyped-def]
     import torch
 
-    from trajcheck.simulate.kinematics import quat_to_matrix
+    from trajcheck.core.kinematics import quat_to_matrix
 
     pos, quat, lin, ang = base[:, 0:3], base[:, 3:7], base[:, 7:10], base[:, 10:13]
     pose_bad = q.isnan().any(dim=1) | pos.isnan().any(dim=1) | quat.isnan().any(dim=1)

@@ -2,7 +2,7 @@
 
 A profile is data: a name, the canonical joint names in their canonical order (that order is
 the lake's channel order) and aliases (other names a log may use for the same joint). The
-Atlas-like profile takes its canonical names from `trajcheck.simulate.robot.JOINT_NAMES` and
+Atlas-like profile takes its canonical names from `trajcheck.core.robot.JOINT_NAMES` and
 accepts the first DRC Atlas model's (v1) names as aliases, so a log from the original model
 ingests with canonical names (mapping from /work/shared/ATLAS.md).
 """
@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 
 from trajcheck.ingest.errors import ProfileError
 
-#: Fallback canonical order, used only while `trajcheck.simulate.robot` is not importable.
+#: Fallback canonical order, used only while `trajcheck.core.robot` is not importable.
 _ATLAS_V3_NAMES: tuple[str, ...] = (
     "back_bkz", "back_bky", "back_bkx", "neck_ry",
     "l_leg_hpz", "l_leg_hpx", "l_leg_hpy", "l_leg_kny", "l_leg_aky", "l_leg_akx",
@@ -77,7 +77,7 @@ class RobotProfile:
 
 def _atlas_canonical_names() -> tuple[str, ...]:
     try:
-        from trajcheck.simulate.robot import JOINT_NAMES
+        from trajcheck.core.robot import JOINT_NAMES
     except ImportError:  # the simulator stage is optional at import time
         return _ATLAS_V3_NAMES
     return tuple(JOINT_NAMES)

@@ -2,20 +2,20 @@
 
 from __future__ import annotations
 
-import importlib
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
+from trajcheck.core.lazy import alias_moved_modules, lazy_exports
+from trajcheck.core.robot import JOINT_NAMES, LINK_NAMES, ROBOT_NAME, robot_urdf_path
 from trajcheck.simulate.errors import (
     KinematicsError,
     RecordingError,
     ScenarioError,
     SimulateError,
 )
-from trajcheck.simulate.robot import JOINT_NAMES, LINK_NAMES, ROBOT_NAME, robot_urdf_path
 
 if TYPE_CHECKING:
+    from trajcheck.core.kinematics import CenterOfMass
     from trajcheck.simulate.gait import GaitParams, GaitPlan, plan_walk
-    from trajcheck.simulate.kinematics import CenterOfMass
     from trajcheck.simulate.pipeline import run_seed, simulate, simulate_one
     from trajcheck.simulate.recorder import TRUTH_SCHEMA, RecordedRun, record
     from trajcheck.simulate.run import RunResult, simulate_run
@@ -33,7 +33,7 @@ if TYPE_CHECKING:
 # and every ingest process imports this package, and pybullet prints its build time to stdout.
 _LAZY = {
     "GaitParams": "gait", "GaitPlan": "gait", "plan_walk": "gait",
-    "CenterOfMass": "kinematics",
+    "CenterOfMass": "trajcheck.core.kinematics",
     "run_seed": "pipeline", "simulate": "pipeline", "simulate_one": "pipeline",
     "TRUTH_SCHEMA": "recorder", "RecordedRun": "recorder", "record": "recorder",
     "RunResult": "run", "simulate_run": "run",
@@ -43,11 +43,11 @@ _LAZY = {
 }  # fmt: skip
 
 
-def __getattr__(name: str) -> Any:
-    module = _LAZY.get(name)
-    if module is None:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    return getattr(importlib.import_module(f"{__name__}.{module}"), name)
+__getattr__ = lazy_exports(__name__, _LAZY)
+# The robot description and the kinematics moved to trajcheck.core (ingest reads them too).
+alias_moved_modules(
+    __name__, {"robot": "trajcheck.core.robot", "kinematics": "trajcheck.core.kinematics"}
+)
 
 
 __all__ = [

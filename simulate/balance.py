@@ -17,8 +17,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from trajcheck.core.robot import JOINT_NAMES
 from trajcheck.simulate.gait import HIP_PITCH, SOLE_CENTRE_X, GaitPlan, leg_ik_one
-from trajcheck.simulate.robot import JOINT_NAMES
 
 __all__ = ["BALANCE_KD", "BALANCE_KP", "FFDC_GAIN", "FFDC_TAU", "Balancer"]
 

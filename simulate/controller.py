@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from trajcheck.simulate.robot import JOINT_NAMES, joint
+from trajcheck.core.robot import JOINT_NAMES, joint
 
 __all__ = ["EFFORT_LIMITS", "KD", "KP", "pd_torque"]
 

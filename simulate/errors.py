@@ -2,6 +2,10 @@
 
 from __future__ import annotations
 
+from trajcheck.core.errors import KinematicsError
+
+__all__ = ["KinematicsError", "RecordingError", "ScenarioError", "SimulateError"]
+
 
 class SimulateError(Exception):
     """Base class of every error trajcheck.simulate raises for bad input or bad use."""
@@ -9,10 +13,6 @@ class SimulateError(Exception):
 
 class ScenarioError(SimulateError, ValueError):
     """A scenario file is malformed or names something the robot does not have."""
-
-
-class KinematicsError(SimulateError, ValueError):
-    """Bad input to the kinematics (array shapes, an unreadable robot description)."""
 
 
 class RecordingError(SimulateError, ValueError):

@@ -18,11 +18,11 @@ from pathlib import Path
 import numpy as np
 import scipy.signal
 
+from trajcheck.core.robot import urdf_text
 from trajcheck.simulate import world
 from trajcheck.simulate.bullet import pybullet
 from trajcheck.simulate.controller import EFFORT_LIMITS
 from trajcheck.simulate.gait import GaitParams, GaitPlan, plan_walk
-from trajcheck.simulate.robot import urdf_text
 from trajcheck.simulate.world import World
 
 __all__ = ["Nominal", "cache_dir", "nominal", "nominal_pass"]

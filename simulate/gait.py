@@ -15,8 +15,8 @@ from dataclasses import asdict, dataclass
 import numpy as np
 import scipy.linalg
 
-from trajcheck.simulate.kinematics import CenterOfMass
-from trajcheck.simulate.robot import JOINT_NAMES, joint
+from trajcheck.core.kinematics import CenterOfMass
+from trajcheck.core.robot import JOINT_NAMES, joint
 
 __all__ = [
     "GaitParams",

@@ -15,8 +15,8 @@ from typing import Any
 
 import numpy as np
 
+from trajcheck.core.robot import JOINT_NAMES, ROBOT_NAME
 from trajcheck.simulate.errors import RecordingError
-from trajcheck.simulate.robot import JOINT_NAMES, ROBOT_NAME
 from trajcheck.simulate.run import RunResult
 from trajcheck.simulate.scenario import RecordingOptions
 from trajcheck.simulate.world import DT

@@ -22,6 +22,8 @@ from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
+from trajcheck.core.datasets import datasets_dir
+from trajcheck.core.toml import read_named_toml
 from trajcheck.simulate.errors import ScenarioError
 from trajcheck.simulate.gait import GaitParams
 
@@ -29,7 +31,7 @@ try:
     import tomllib
 except ModuleNotFoundError:  # Python 3.10: the same parser, packaged as tomli
     import tomli as tomllib
-from trajcheck.simulate.robot import JOINT_NAMES, LINK_NAMES
+from trajcheck.core.robot import JOINT_NAMES, LINK_NAMES
 
 __all__ = [
     "FAULT_KINDS",
@@ -133,7 +135,7 @@ class Scenario:
 
 def scenario_dir() -> Path:
     """The shipped scenarios, `datasets/scenarios/`."""
-    return Path(__file__).resolve().parent.parent / "datasets" / "scenarios"
+    return datasets_dir("scenarios")
 
 
 def _number(where: str, key: str, value: Any, *, integer: bool = False) -> float:
@@ -298,29 +300,6 @@ def parse_scenario(text: str, source: str = "<string>") -> Scenario:
     recording = _parse_recording(source, data.get("recording", {}))
     gait = _parse_gait(source, data.get("gait", {}))
     return Scenario(name, behavior, steps, faults, recording, source, gait)
-
-
-def read_named_toml(
-    name_or_path: str | Path, folder: Path, what: str, error: type[Exception]
-) -> tuple[Path, str]:
-    """(path, text) of a TOML file given as a path, or by the name of one shipped in `folder`.
-
-    what: the kind of file, for messages ("scenario", "recipe"); error: the exception raised
-    (with a message naming the file) when there is no such file or it cannot be read.
-    """
-    path = Path(name_or_path)
-    if not path.suffix and not path.exists():
-        path = folder / f"{name_or_path}.toml"
-        if not path.exists():
-            shipped = ", ".join(sorted(p.stem for p in folder.glob("*.toml")))
-            raise error(
-                f"{what} {str(name_or_path)!r}: no such file and no shipped {what} of that "
-                f"name (shipped: {shipped})"
-            )
-    try:
-        return path, path.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as err:
-        raise error(f"{path}: cannot read the {what} file: {err}") from err
 
 
 def load_scenario(name_or_path: str | Path) -> Scenario:

@@ -12,8 +12,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from trajcheck.core.robot import BASE_JOINT_NAMES, JOINT_NAMES, LINK_NAMES, urdf_text
 from trajcheck.simulate.bullet import direct_client, pybullet
-from trajcheck.simulate.robot import BASE_JOINT_NAMES, JOINT_NAMES, LINK_NAMES, urdf_text
 
 __all__ = ["DT", "State", "World"]
 

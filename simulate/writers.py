@@ -24,9 +24,9 @@ from rosbags.rosbag2 import StoragePlugin
 from rosbags.rosbag2 import Writer as Writer2
 from rosbags.typesys import Stores, get_typestore
 
+from trajcheck.core.robot import JOINT_NAMES
 from trajcheck.simulate.errors import RecordingError
 from trajcheck.simulate.recorder import RecordedRun
-from trajcheck.simulate.robot import JOINT_NAMES
 
 __all__ = ["FORMATS", "TRUTH_KEY", "run_path", "write_run"]
 

@@ -23,17 +23,13 @@ import pandas as pd
 
 from trajcheck.eval.baselines.methods import Method, make_method
 from trajcheck.eval.baselines.resample import grid_of, resample, to_samples
-from trajcheck.eval.calibration import first_alarm, run_statistic, threshold_from_loo
-from trajcheck.eval.errors import EvalError
+from trajcheck.eval.detect.calibration import first_alarm, run_statistic, threshold_from_loo
+from trajcheck.eval.errors import BaselineDataError
 
 __all__ = ["BaselineDataError", "CalibratedBaseline", "RunArrays", "run_arrays"]
 
 #: One run as (run_id, t (N,) seconds sorted, Y (N, C) raw channel values, NaN = missing).
 RunArrays = tuple[str, np.ndarray, np.ndarray]
-
-
-class BaselineDataError(EvalError, ValueError):
-    """The runs given to a baseline lack channels or are too few / too short."""
 
 
 def run_arrays(
@@ -70,7 +66,7 @@ class CalibratedBaseline:
 
     method: "stumpy-mp", "dtw-nn" or "pyod-lof"; params: its keyword parameters.
     rate_hz: the uniform grid the method sees. sample_alpha, false_alarm_rate, smooth_s, cap,
-    min_known_fraction: as in `trajcheck.eval.detector.Detector` (pass the detector's values).
+    min_known_fraction: as in `trajcheck.eval.detect.Detector` (pass the detector's values).
     """
 
     def __init__(

@@ -1,7 +1,7 @@
 """trajcheck against the baselines on the same runs, with the same metrics and thresholds.
 
 `compare_scores` evaluates SCORES-layout results of several methods with the report's metrics
-(`trajcheck.eval.report.summarize`); `run_baseline` fits a baseline on the training runs of a
+(`trajcheck.eval.report.render.summarize`); `run_baseline` fits a baseline on the training runs of a
 lake and scores the test runs; `dose_response` finds, per method and fault kind, the smallest
 fault level detected in a given share of runs.
 """
@@ -16,7 +16,7 @@ import numpy as np
 import pandas as pd
 
 from trajcheck.eval.baselines.calibrated import CalibratedBaseline, run_arrays
-from trajcheck.eval.metrics import RunTruth
+from trajcheck.eval.report.metrics import RunTruth
 
 __all__ = [
     "CALIBRATION_PARAMS",
@@ -103,8 +103,8 @@ def compare_scores(
     n_boot: int = 200,
     seed: int = 0,
 ) -> dict[str, dict[str, Any]]:
-    """Report summaries per method; results: method -> `trajcheck.eval.report.Scores`."""
-    from trajcheck.eval.report import summarize
+    """Report summaries per method; results: method -> `trajcheck.eval.report.render.Scores`."""
+    from trajcheck.eval.report.render import summarize
 
     return {
         name: summarize(scores, truth, scenarios, exclude=exclude, n_boot=n_boot, seed=seed)

@@ -21,7 +21,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from trajcheck.eval.errors import EvalError
+from trajcheck.eval.errors import BaselineDependencyError
 
 __all__ = [
     "METHODS",
@@ -32,10 +32,6 @@ __all__ = [
     "WindowLOF",
     "make_method",
 ]
-
-
-class BaselineDependencyError(EvalError, ImportError):
-    """A baseline's library is not installed (they are the optional extra `baselines`)."""
 
 
 def _require(module: str, package: str) -> Any:

@@ -33,9 +33,9 @@ import torch
 
 pytest.importorskip("ray", reason="the Ray engine needs the extra trajcheck[ray]")
 
-from trajcheck.eval.detector import Detector
-from trajcheck.eval.engine_ray import plan_actors, ray_session, score_lake_ray
-from trajcheck.eval.local_engine import fit_lake, score_lake
+from trajcheck.eval.detect.estimator import Detector
+from trajcheck.eval.engines.local import fit_lake, score_lake
+from trajcheck.eval.engines.ray import plan_actors, ray_session, score_lake_ray
 from trajcheck.ingest import LAKE_SCHEMA_VERSION, RUNS_SCHEMA
 from trajcheck.simulate import JOINT_NAMES
 

@@ -25,8 +25,8 @@ import pyarrow.dataset as ds
 import pyarrow.parquet as pq
 import pytest
 
-from trajcheck.eval.detector import Detector
-from trajcheck.eval.local_engine import fit_lake, score_lake
+from trajcheck.eval.detect.estimator import Detector
+from trajcheck.eval.engines.local import fit_lake, score_lake
 from trajcheck.ingest import LAKE_SCHEMA_VERSION, RUNS_SCHEMA
 from trajcheck.simulate import JOINT_NAMES
 
@@ -115,8 +115,8 @@ def test_score_vs_plain_read(bench: dict[str, Path]) -> None:
 
 _CHILD = """
 import resource, sys
-from trajcheck.eval.detector import Detector
-from trajcheck.eval.local_engine import score_lake
+from trajcheck.eval.detect.estimator import Detector
+from trajcheck.eval.engines.local import score_lake
 det = Detector.load(sys.argv[1], device=sys.argv[4])
 where = None if sys.argv[3] == "all" else {"scenario": sys.argv[3]}
 score_lake(det, sys.argv[2], sys.argv[5], where=where, force=True)

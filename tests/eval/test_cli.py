@@ -29,7 +29,7 @@ def test_every_subcommand_has_help_text(name: str) -> None:
 def test_unbuilt_subcommand_says_so_and_exits_2() -> None:
     import typer
 
-    from trajcheck.eval.cli_support import not_available
+    from trajcheck.eval.cli.support import not_available
 
     with pytest.raises(typer.Exit) as info:
         not_available("report")

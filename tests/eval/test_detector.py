@@ -7,14 +7,14 @@ import pandas as pd
 import pytest
 import torch
 
-from trajcheck.eval.detector import Detector
-from trajcheck.eval.detector_errors import (
+from trajcheck.eval.detect.estimator import Detector
+from trajcheck.eval.detect.model_file import FORMAT_VERSION
+from trajcheck.eval.errors import (
     DetectorFileError,
     MissingChannelsError,
     NotFittedError,
     TrainingDataError,
 )
-from trajcheck.eval.detector_io import FORMAT_VERSION
 
 JOINTS = ("l_leg_kny", "r_leg_kny")
 RATE = 200.0

@@ -16,8 +16,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from trajcheck.eval.detector import Detector
-from trajcheck.eval.local_engine import fit_lake, score_lake
+from trajcheck.eval.detect.estimator import Detector
+from trajcheck.eval.engines.local import fit_lake, score_lake
 from trajcheck.ingest import Lake, ingest_paths
 from trajcheck.simulate import load_scenario, simulate
 

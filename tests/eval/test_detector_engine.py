@@ -12,13 +12,13 @@ import pytest
 from typer.testing import CliRunner
 
 from trajcheck.eval.cli import app
-from trajcheck.eval.detector import Detector
-from trajcheck.eval.detector_errors import (
+from trajcheck.eval.detect.estimator import Detector
+from trajcheck.eval.engines.local import fit_lake, read_scores, score_lake
+from trajcheck.eval.errors import (
     EmptySelectionError,
     IncompatibleModelError,
     MissingChannelsError,
 )
-from trajcheck.eval.local_engine import fit_lake, read_scores, score_lake
 from trajcheck.ingest import Lake, ingest_paths
 
 runner = CliRunner()

@@ -8,22 +8,22 @@ import torch
 from scipy import stats
 from scipy.interpolate import make_smoothing_spline
 
-from trajcheck.eval.calibration import (
+from trajcheck.eval.detect.alignment import register_offset
+from trajcheck.eval.detect.calibration import (
     first_alarm,
     run_mean_statistic,
     run_statistic,
     threshold_from_loo,
 )
-from trajcheck.eval.curve import GridCurve, sample_curve
-from trajcheck.eval.groups import channel_groups, is_channel
-from trajcheck.eval.local_stats import (
+from trajcheck.eval.detect.curve import GridCurve, sample_curve
+from trajcheck.eval.detect.groups import channel_groups, is_channel
+from trajcheck.eval.detect.local_stats import (
     cell_sums,
     hotelling_quantile,
     local_stats,
     predictive_score,
 )
-from trajcheck.eval.projection import group_curve, project
-from trajcheck.eval.registration import register_offset
+from trajcheck.eval.detect.projection import group_curve, project
 
 
 def _curve(fn, dfn, s0: float, s1: float, h: float) -> GridCurve:

@@ -24,10 +24,10 @@ ray = pytest.importorskip(
 )
 
 from trajcheck.eval import engine_ray  # noqa: E402
-from trajcheck.eval.detector import Detector  # noqa: E402 (after the importorskip)
-from trajcheck.eval.detector_errors import DetectorFileError  # noqa: E402
-from trajcheck.eval.detector_io import to_bytes  # noqa: E402
-from trajcheck.eval.engine_ray import (  # noqa: E402
+from trajcheck.eval.detect.estimator import Detector  # noqa: E402 (after the importorskip)
+from trajcheck.eval.detect.model_file import to_bytes  # noqa: E402
+from trajcheck.eval.engines.local import fit_lake, score_lake  # noqa: E402
+from trajcheck.eval.engines.ray import (  # noqa: E402
     RayConnectError,
     RayEngineError,
     RayNotInstalledError,
@@ -38,7 +38,7 @@ from trajcheck.eval.engine_ray import (  # noqa: E402
     ray_session,
     score_lake_ray,
 )
-from trajcheck.eval.local_engine import fit_lake, score_lake  # noqa: E402
+from trajcheck.eval.errors import DetectorFileError  # noqa: E402
 from trajcheck.ingest import Lake, ingest_paths  # noqa: E402
 
 # Ray Data's own deprecation notices (its DataContext copies deprecated fields).

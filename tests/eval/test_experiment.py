@@ -12,7 +12,12 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
 
-from trajcheck.eval.experiment import PlannedRun, _inputs_hash, parse_recipe, run_experiment
+from trajcheck.eval.experiment.pipeline import (
+    PlannedRun,
+    _inputs_hash,
+    parse_recipe,
+    run_experiment,
+)
 
 JOINTS = ("l_leg_kny", "l_leg_hpy")
 RECIPE = """
@@ -146,7 +151,7 @@ def test_compare_runs_a_baseline_on_the_same_runs_and_reuses_it(
     first: tuple[Path, object],
 ) -> None:
     pytest.importorskip("pyod")
-    from trajcheck.eval.experiment import run_compare
+    from trajcheck.eval.experiment.pipeline import run_compare
 
     work, result = first
     recipe = parse_recipe(RECIPE, "tiny.toml")

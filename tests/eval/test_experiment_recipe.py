@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from trajcheck.eval.experiment import (
+from trajcheck.eval.experiment.pipeline import (
     RecipeError,
     dose_scenario,
     load_recipe,

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from trajcheck.eval.metrics import (
+from trajcheck.eval.report.metrics import (
     RankedSamples,
     average_precision,
     bootstrap_runs,

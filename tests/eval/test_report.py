@@ -13,9 +13,9 @@ import pandas as pd
 import pytest
 from rich.console import Console
 
-from trajcheck.eval.figures import Panel, channel_unit, render_panels
-from trajcheck.eval.metrics import RunTruth
-from trajcheck.eval.report import (
+from trajcheck.eval.report.figures import Panel, channel_unit, render_panels
+from trajcheck.eval.report.metrics import RunTruth
+from trajcheck.eval.report.render import (
     ReportError,
     build_report,
     print_summary,

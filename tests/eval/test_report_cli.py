@@ -13,7 +13,7 @@ import pytest
 from typer.testing import CliRunner
 
 from trajcheck.eval.cli import app
-from trajcheck.eval.cli_report import EXIT_FLAGGED
+from trajcheck.eval.cli.report import EXIT_FLAGGED
 from trajcheck.ingest import Lake, ingest_paths
 
 runner = CliRunner()

@@ -13,6 +13,7 @@ from ingest_inputs import FORMATS, TS2, js_raw, make_recording, write_bag, write
 from rosbags.rosbag2 import StoragePlugin
 from rosbags.rosbag2 import Writer as Writer2
 
+from trajcheck.core.robot import JOINT_NAMES
 from trajcheck.ingest import (
     CorruptSourceError,
     Lake,
@@ -23,7 +24,6 @@ from trajcheck.ingest import (
     UnsupportedSourceError,
     ingest_paths,
 )
-from trajcheck.simulate.robot import JOINT_NAMES
 
 J = len(JOINT_NAMES)
 

@@ -9,6 +9,7 @@ import pandas as pd
 import pytest
 from ingest_inputs import TS1, TS2, js_raw, make_recording, write_bag
 
+from trajcheck.core.robot import JOINT_NAMES
 from trajcheck.ingest import (
     Lake,
     LakeError,
@@ -20,7 +21,6 @@ from trajcheck.ingest import (
 )
 from trajcheck.ingest.batchdecode import decode_joint_states
 from trajcheck.ingest.rawdecode import JointStateDecoder
-from trajcheck.simulate.robot import JOINT_NAMES
 
 V1_NAMES = (
     "back_lbz",

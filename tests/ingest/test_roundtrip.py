@@ -12,8 +12,8 @@ import pyarrow.dataset as ds
 import pytest
 from ingest_inputs import FORMATS, make_recording, write_bag, write_wide_parquet
 
+from trajcheck.core.robot import JOINT_NAMES
 from trajcheck.ingest import LAKE_SCHEMA_VERSION, Lake, ingest_paths
-from trajcheck.simulate.robot import JOINT_NAMES
 
 TRUTH = {
     "schema": "trajcheck.truth/1",
@@ -93,7 +93,7 @@ def test_lake_reads_with_pandas_pyarrow_and_duckdb(tmp_path: Path) -> None:
 def test_com_channels_match_the_simulators_forward_kinematics(tmp_path: Path) -> None:
     import torch
 
-    from trajcheck.simulate.kinematics import CenterOfMass, quat_to_matrix
+    from trajcheck.core.kinematics import CenterOfMass, quat_to_matrix
 
     rec = make_recording(30)
     rec.base[:, 3:7] = [0.0, 0.0, np.sin(0.2), np.cos(0.2)]  # yawed: frames matter
@@ -119,7 +119,7 @@ def test_com_channels_match_the_simulators_forward_kinematics(tmp_path: Path) ->
 
 
 def test_without_odometry_com_is_in_the_stance_foot_frame(tmp_path: Path) -> None:
-    from trajcheck.simulate.kinematics import CenterOfMass
+    from trajcheck.core.kinematics import CenterOfMass
 
     rec = make_recording(20, base=False)
     rec.vel[5, 2] = np.nan  # a velocity lost: that sample's CoM stays, its CoM velocity goes

@@ -13,8 +13,8 @@ import pandas as pd
 import pytest
 from ingest_inputs import js_raw, make_recording, write_bag
 
+from trajcheck.core.robot import JOINT_NAMES
 from trajcheck.ingest import Lake, ingest_paths
-from trajcheck.simulate.robot import JOINT_NAMES
 
 PY = sys.executable
 HERE = Path(__file__).parent

@@ -8,10 +8,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from trajcheck.core.kinematics import CenterOfMass
+from trajcheck.core.robot import JOINT_NAMES
 from trajcheck.ingest import Lake, ingest_paths
-from trajcheck.simulate.kinematics import CenterOfMass
 from trajcheck.simulate.recorder import RecordedRun
-from trajcheck.simulate.robot import JOINT_NAMES
 from trajcheck.simulate.writers import write_run
 
 J = len(JOINT_NAMES)

@@ -6,7 +6,7 @@ import numpy as np
 from typer.testing import CliRunner
 
 from trajcheck.eval.cli import app
-from trajcheck.eval.demo import demo_tables, run_demo
+from trajcheck.eval.experiment.demo import demo_tables, run_demo
 
 runner = CliRunner()
 

@@ -8,8 +8,8 @@ import pybullet
 import pytest
 from pybullet_utils import bullet_client
 
+from trajcheck.core.robot import joint, total_mass, urdf_text, write_urdf
 from trajcheck.simulate import JOINT_NAMES, LINK_NAMES, robot_urdf_path
-from trajcheck.simulate.robot import joint, total_mass, urdf_text, write_urdf
 
 
 def test_committed_urdf_is_regenerated_identically(tmp_path):

@@ -17,16 +17,16 @@ import numpy as np
 import pandas as pd
 import torch
 
-from trajcheck.eval.calibration import first_alarm, run_mean_statistic, run_statistic
-from trajcheck.eval.curve import GridCurve
-from trajcheck.eval.detector_errors import MissingChannelsError
-from trajcheck.eval.local_stats import LocalStats, predictive_score
-from trajcheck.eval.projection import GroupedCurve, group_curve, project
-from trajcheck.eval.registration import register_offset
+from trajcheck.eval.detect.alignment import register_offset
+from trajcheck.eval.detect.calibration import first_alarm, run_mean_statistic, run_statistic
+from trajcheck.eval.detect.curve import GridCurve
+from trajcheck.eval.detect.local_stats import LocalStats, predictive_score
+from trajcheck.eval.detect.projection import GroupedCurve, group_curve, project
+from trajcheck.eval.errors import MissingChannelsError
 from trajcheck.model.threads import compute_threads
 
 if TYPE_CHECKING:
-    from trajcheck.eval.detector import Detector
+    from trajcheck.eval.detect.estimator import Detector
 
 __all__ = [
     "LABELS",

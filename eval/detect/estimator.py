@@ -28,19 +28,19 @@ import numpy as np
 import pandas as pd
 import torch
 
-from trajcheck.eval.curve import GridCurve, sample_curve
-from trajcheck.eval.detector_errors import NotFittedError, TrainingDataError
-from trajcheck.eval.groups import channel_groups, is_channel
-from trajcheck.eval.local_stats import (
+from trajcheck.eval.detect.alignment import register_offset
+from trajcheck.eval.detect.curve import GridCurve, sample_curve
+from trajcheck.eval.detect.groups import channel_groups, is_channel
+from trajcheck.eval.detect.local_stats import (
     CellSums,
     LocalStats,
     cell_sums,
     hotelling_quantile,
     local_stats,
 )
-from trajcheck.eval.projection import project
-from trajcheck.eval.registration import register_offset
-from trajcheck.eval.scoring import ScoringModel, score_frame, score_run
+from trajcheck.eval.detect.projection import project
+from trajcheck.eval.detect.scoring import ScoringModel, score_frame, score_run
+from trajcheck.eval.errors import NotFittedError, TrainingDataError
 from trajcheck.model.threads import compute_threads
 
 __all__ = ["Detector", "RunsLike"]
@@ -305,7 +305,7 @@ class Detector:
             )
         )
         self.loo_statistics_ = self._leave_one_out(data, offsets, scales, sums)
-        from trajcheck.eval.calibration import threshold_from_loo
+        from trajcheck.eval.detect.calibration import threshold_from_loo
 
         # Two statistics, each at half the false-alarm rate (Bonferroni).
         self.thresholds_ = np.array(
@@ -455,7 +455,7 @@ class Detector:
     def _finish(self) -> None:
         """Build the scoring model and the content hash after fit or load."""
         self.scoring_model_ = self._scoring_model(self.curve_, self.stats_)
-        from trajcheck.eval.detector_io import to_bytes
+        from trajcheck.eval.detect.model_file import to_bytes
 
         self.hash_ = hashlib.sha256(to_bytes(self)).hexdigest()
 
@@ -474,14 +474,14 @@ class Detector:
 
     def save(self, path: str | Path) -> Path:
         """Write the model file (safetensors tensors + JSON header) atomically; returns path."""
-        from trajcheck.eval.detector_io import save
+        from trajcheck.eval.detect.model_file import save
 
         return save(self._check_fitted(), Path(path))
 
     @classmethod
     def load(cls, path: str | Path, *, device: str | torch.device | None = None) -> Detector:
         """Read a model file written by `save` (no pickle); raises DetectorFileError."""
-        from trajcheck.eval.detector_io import load
+        from trajcheck.eval.detect.model_file import load
 
         return load(Path(path), device=device)
 

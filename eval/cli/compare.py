@@ -6,7 +6,7 @@ from pathlib import Path
 
 import typer
 
-from trajcheck.eval.cli_support import user_errors
+from trajcheck.eval.cli.support import user_errors
 
 DEFAULT_METHODS = "stumpy-mp,dtw-nn,pyod-lof"
 
@@ -43,7 +43,7 @@ def register(app: typer.Typer) -> None:
 
         from trajcheck.eval.baselines.methods import METHODS
         from trajcheck.eval.errors import EvalError
-        from trajcheck.eval.experiment import load_recipe, run_compare
+        from trajcheck.eval.experiment.pipeline import load_recipe, run_compare
 
         chosen = [m.strip() for m in methods.split(",") if m.strip()]
         unknown = [m for m in chosen if m not in METHODS]
@@ -67,7 +67,7 @@ def register(app: typer.Typer) -> None:
 
 
 def main() -> None:
-    """`python -m trajcheck.eval.cli_compare`: the command on its own (same options)."""
+    """`python -m trajcheck.eval.cli.compare`: the command on its own (same options)."""
     app = typer.Typer(add_completion=False, pretty_exceptions_enable=False)
     register(app)
     app()

@@ -25,15 +25,15 @@ import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from trajcheck.eval.detector import Detector
-from trajcheck.eval.detector_errors import (
+from trajcheck.eval.detect.estimator import Detector
+from trajcheck.eval.detect.groups import is_channel
+from trajcheck.eval.detect.scoring import score_frame
+from trajcheck.eval.errors import (
     EmptySelectionError,
     IncompatibleModelError,
     MissingChannelsError,
     TrainingDataError,
 )
-from trajcheck.eval.groups import is_channel
-from trajcheck.eval.scoring import score_frame
 from trajcheck.ingest import LAKE_SCHEMA_VERSION, Lake
 
 __all__ = [

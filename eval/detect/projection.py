@@ -22,7 +22,7 @@ from dataclasses import dataclass
 
 import torch
 
-from trajcheck.eval.curve import GridCurve, horner, piece
+from trajcheck.eval.detect.curve import GridCurve, horner, piece
 
 __all__ = ["GroupedCurve", "group_curve", "project"]
 

@@ -20,12 +20,12 @@ import torch
 from safetensors import SafetensorError, safe_open
 from safetensors.torch import save as st_save
 
-from trajcheck.eval.curve import GridCurve
-from trajcheck.eval.detector_errors import DetectorFileError
-from trajcheck.eval.local_stats import LocalStats
+from trajcheck.eval.detect.curve import GridCurve
+from trajcheck.eval.detect.local_stats import LocalStats
+from trajcheck.eval.errors import DetectorFileError
 
 if TYPE_CHECKING:
-    from trajcheck.eval.detector import Detector
+    from trajcheck.eval.detect.estimator import Detector
 
 __all__ = ["FORMAT", "FORMAT_VERSION", "load", "save", "to_bytes"]
 
@@ -104,7 +104,7 @@ def save(det: Detector, path: Path) -> Path:
 
 def load(path: Path, *, device: str | torch.device | None = None) -> Detector:
     """Read a detector file; raises DetectorFileError naming the file and the problem."""
-    from trajcheck.eval.detector import Detector
+    from trajcheck.eval.detect.estimator import Detector
 
     if not path.is_file():
         raise DetectorFileError(f"{path}: no such model file")

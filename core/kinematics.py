@@ -15,8 +15,8 @@ import numpy as np
 import pytorch_kinematics as pk
 import torch
 
-from trajcheck.simulate.errors import KinematicsError
-from trajcheck.simulate.robot import JOINT_NAMES, robot_urdf_path
+from trajcheck.core.errors import KinematicsError
+from trajcheck.core.robot import JOINT_NAMES, robot_urdf_path
 
 if TYPE_CHECKING:
     from numpy.typing import ArrayLike

@@ -26,8 +26,9 @@ from typing import TYPE_CHECKING, Any
 
 import pandas as pd
 
-from trajcheck.eval.errors import EvalError
-from trajcheck.simulate.scenario import read_named_toml
+from trajcheck.core.datasets import datasets_dir
+from trajcheck.core.toml import read_named_toml
+from trajcheck.eval.errors import EvalError, RecipeError
 
 try:
     import tomllib
@@ -65,10 +66,6 @@ __all__ = [
 #: What the simulator writes (trajcheck.simulate.FORMATS): Parquet, ROS1 .bag, ROS2 mcap / db3.
 FORMATS = ("parquet", "bag", "mcap", "db3")
 ROLES = ("train", "test")
-
-
-class RecipeError(EvalError, ValueError):
-    """A recipe file is missing, not TOML, or has a field that is wrong."""
 
 
 @dataclass(frozen=True)
@@ -121,7 +118,7 @@ class Recipe:
 
 def recipe_dir() -> Path:
     """The shipped recipes, `datasets/recipes/`."""
-    return Path(__file__).resolve().parent.parent / "datasets" / "recipes"
+    return datasets_dir("recipes")
 
 
 def _check(cond: bool, where: str, message: str) -> None:
@@ -251,7 +248,7 @@ def parse_recipe(text: str, source: str = "<string>") -> Recipe:
     names = [g.name for g in groups]
     dup = sorted({n for n in names if names.count(n) > 1})
     _check(not dup, source, f"group names must be unique; repeated: {', '.join(dup)}")
-    from trajcheck.eval.detector import MIN_TRAINING_RUNS
+    from trajcheck.eval.detect.estimator import MIN_TRAINING_RUNS
 
     n_train = sum(g.runs for g in groups if g.role == "train")
     _check(
@@ -523,15 +520,15 @@ def ingest_runs(
 
 #: Modules whose code decides the fitted model: a change in any of them means a refit.
 _MODEL_CODE = (
-    "trajcheck.eval.detector",
-    "trajcheck.eval.detector_io",
-    "trajcheck.eval.scoring",
-    "trajcheck.eval.calibration",
-    "trajcheck.eval.local_stats",
-    "trajcheck.eval.projection",
-    "trajcheck.eval.registration",
-    "trajcheck.eval.curve",
-    "trajcheck.eval.groups",
+    "trajcheck.eval.detect.estimator",
+    "trajcheck.eval.detect.model_file",
+    "trajcheck.eval.detect.scoring",
+    "trajcheck.eval.detect.calibration",
+    "trajcheck.eval.detect.local_stats",
+    "trajcheck.eval.detect.projection",
+    "trajcheck.eval.detect.alignment",
+    "trajcheck.eval.detect.curve",
+    "trajcheck.eval.detect.groups",
     "trajcheck.model.registration",
     "trajcheck.model.spline",
     "trajcheck.model.solve",
@@ -577,8 +574,8 @@ def fit_or_reuse(
 ) -> tuple[Any, bool]:
     """The detector of the training lake: loaded from `model_path` when it was fitted on the
     same sources with the same parameters (WORK/model.inputs.json), else fitted and saved."""
-    from trajcheck.eval.detector import Detector
-    from trajcheck.eval.local_engine import fit_lake
+    from trajcheck.eval.detect.estimator import Detector
+    from trajcheck.eval.engines.local import fit_lake
     from trajcheck.ingest import Lake
 
     digest = _inputs_hash(Lake(train_lake).runs(), params)
@@ -589,7 +586,7 @@ def fit_or_reuse(
         except json.JSONDecodeError:
             same = False
         if same:
-            from trajcheck.eval.detector_errors import DetectorFileError, IncompatibleModelError
+            from trajcheck.eval.errors import DetectorFileError, IncompatibleModelError
 
             try:
                 return Detector.load(model_path), True
@@ -614,7 +611,7 @@ def score_into(
 ) -> int:
     """Score the lake into SCORES with the detector's engine (runs already scored by this model
     are skipped); records lake and model in SCORES/meta.json for `trajcheck report`."""
-    from trajcheck.eval.local_engine import score_lake
+    from trajcheck.eval.engines.local import score_lake
 
     task = progress.add_task(label, total=None) if progress is not None else None
 
@@ -647,7 +644,7 @@ def run_experiment(
     Training and test runs go to two lakes (WORK/lakes/train, WORK/lakes/test), so the detector
     is fitted on exactly the training runs and SCORES holds exactly the test runs.
     """
-    from trajcheck.eval.report import (
+    from trajcheck.eval.report.render import (
         DetectorFigures,
         flagged_figures,
         nominal_rates,
@@ -776,8 +773,8 @@ def run_compare(
         run_baseline,
         write_scores,
     )
-    from trajcheck.eval.detector import Detector
-    from trajcheck.eval.report import Scores, read_scores, truth_from_lake
+    from trajcheck.eval.detect.estimator import Detector
+    from trajcheck.eval.report.render import Scores, read_scores, truth_from_lake
     from trajcheck.ingest import Lake
 
     work = Path(work)

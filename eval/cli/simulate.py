@@ -8,7 +8,7 @@ import typer
 from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeElapsedColumn
 
-from trajcheck.eval.cli_support import user_errors
+from trajcheck.eval.cli.support import user_errors
 
 
 def register(app: typer.Typer) -> None:

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import typer
 
-from trajcheck.eval.cli_support import user_errors
+from trajcheck.eval.cli.support import user_errors
 
 
 def register(app: typer.Typer) -> None:
@@ -53,7 +53,7 @@ def register(app: typer.Typer) -> None:
         if model_only or any(v is not None for v in synthetic):
             import torch
 
-            from trajcheck.eval.demo import demo_tables, run_demo
+            from trajcheck.eval.experiment.demo import demo_tables, run_demo
 
             if threads is not None:
                 torch.set_num_threads(threads)
@@ -63,7 +63,7 @@ def register(app: typer.Typer) -> None:
             for table in demo_tables(result):
                 console.print(table)
             return
-        from trajcheck.eval.demo import print_paper_demo, run_paper_demo
+        from trajcheck.eval.experiment.demo import print_paper_demo, run_paper_demo
 
         done = run_paper_demo(recipe=recipe, work=work, jobs=jobs, figures=figures, console=console)
         print_paper_demo(done, console)

@@ -20,9 +20,9 @@ from typing import TYPE_CHECKING, Any, Protocol
 import numpy as np
 import pandas as pd
 
-from trajcheck.eval.errors import EvalError
-from trajcheck.eval.figures import Panel, render_panels
-from trajcheck.eval.metrics import RunTruth, evaluate
+from trajcheck.eval.errors import ReportError
+from trajcheck.eval.report.figures import Panel, render_panels
+from trajcheck.eval.report.metrics import RunTruth, evaluate
 
 if TYPE_CHECKING:
     from rich.console import Console
@@ -55,10 +55,6 @@ RUN_COLUMNS = ("run_id", "verdict", "statistic", "threshold", "first_anomaly_s",
 VERDICTS = ("normal", "anomalous", "unknown")
 #: Channels drawn for falls (the paper's Fig. 6-7: CoM height and vertical velocity).
 FALL_CHANNELS = ("com.z", "com.vz")
-
-
-class ReportError(EvalError, ValueError):
-    """SCORES or the report's inputs are missing, malformed or inconsistent."""
 
 
 @dataclass
@@ -141,7 +137,7 @@ def _link_parent_joints() -> dict[str, str]:
     """Link name -> the joint that moves it, from the project's robot (a fault on link `l_lleg`
     is attributed to `l_leg_kny`, the joint whose torque carries it)."""
     try:
-        from trajcheck.simulate.robot import JOINTS
+        from trajcheck.core.robot import JOINTS
     except ImportError:  # the simulator is optional for reading reports
         return {}
     return {j.child: j.name for j in JOINTS}
@@ -850,7 +846,7 @@ def report_from_paths(
     exclude: list[str] = []
     nominal: dict[str, float] = {}
     if model_path is not None:
-        from trajcheck.eval.detector import Detector
+        from trajcheck.eval.detect.estimator import Detector
 
         detector = Detector.load(model_path, device="cpu")
         exclude = list(detector.run_ids_)

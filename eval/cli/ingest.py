@@ -9,7 +9,7 @@ from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeElapsedColumn
 from rich.table import Table
 
-from trajcheck.eval.cli_support import user_errors
+from trajcheck.eval.cli.support import user_errors
 
 
 def _rename(pairs: list[str]) -> dict[str, str]:

@@ -26,7 +26,7 @@ from trajcheck.model.synthetic import STAND_END_S, WALK_END_S, make_runs
 if TYPE_CHECKING:
     from rich.console import Console
 
-    from trajcheck.eval.experiment import ExperimentResult
+    from trajcheck.eval.experiment.pipeline import ExperimentResult
 
 __all__ = ["DemoResult", "demo_tables", "print_paper_demo", "run_demo", "run_paper_demo"]
 
@@ -130,8 +130,8 @@ def run_paper_demo(
     show_progress: bool = True,
 ) -> ExperimentResult:
     """The main job: the recipe's data set simulated, ingested, fitted, scored and reported in
-    `work` (see `trajcheck.eval.experiment.run_experiment`); progress bars on `console`."""
-    from trajcheck.eval.experiment import load_recipe, run_experiment
+    `work` (see `trajcheck.eval.experiment.pipeline.run_experiment`); progress bars on `console`."""
+    from trajcheck.eval.experiment.pipeline import load_recipe, run_experiment
 
     return run_experiment(
         load_recipe(recipe),
@@ -145,7 +145,7 @@ def run_paper_demo(
 
 def print_paper_demo(result: ExperimentResult, console: Console) -> None:
     """The summary table, what was reused, and where the report is."""
-    from trajcheck.eval.report import print_summary
+    from trajcheck.eval.report.render import print_summary
 
     print_summary(result.summary, console)
     reused = "reused" if result.reused_model else "fitted"

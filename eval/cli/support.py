@@ -8,6 +8,7 @@ from typing import Any, TypeVar
 
 import typer
 
+from trajcheck.core.errors import CoreError
 from trajcheck.eval.errors import EvalError
 from trajcheck.ingest.errors import IngestError
 from trajcheck.model.errors import ModelError
@@ -16,7 +17,7 @@ from trajcheck.simulate.errors import SimulateError
 __all__ = ["EXIT_NOT_AVAILABLE", "USER_ERRORS", "not_available", "user_errors"]
 
 #: Errors a user can act on; anything else is a bug and keeps its traceback.
-USER_ERRORS = (SimulateError, IngestError, ModelError, EvalError)
+USER_ERRORS = (CoreError, SimulateError, IngestError, ModelError, EvalError)
 
 #: Exit status for a subcommand that is planned but not built yet.
 EXIT_NOT_AVAILABLE = 2

@@ -1,6 +1,6 @@
 """`trajcheck fit` and `trajcheck score`: the detector over the lake.
 
-A thin layer over `trajcheck.eval.local_engine`: parse options, call the API, print.
+A thin layer over `trajcheck.eval.engines.local`: parse options, call the API, print.
 """
 
 from __future__ import annotations
@@ -10,8 +10,8 @@ from pathlib import Path
 
 import typer
 
-from trajcheck.eval.cli_support import user_errors
-from trajcheck.eval.detector_errors import DetectorFileError
+from trajcheck.eval.cli.support import user_errors
+from trajcheck.eval.errors import DetectorFileError
 
 
 def parse_where(items: list[str] | None) -> dict[str, str]:
@@ -53,7 +53,7 @@ def register(app: typer.Typer) -> None:
         device: str = typer.Option(None, "--device", help="torch device (default: cuda if any)."),
     ) -> None:
         """Fit the detector of a behaviour from normal runs in the lake."""
-        from trajcheck.eval.local_engine import fit_lake
+        from trajcheck.eval.engines.local import fit_lake
 
         det = fit_lake(
             lake,
@@ -91,15 +91,15 @@ def register(app: typer.Typer) -> None:
         ),
     ) -> None:
         """Score runs in the lake against a fitted detector."""
-        from trajcheck.eval.detector import Detector
-        from trajcheck.eval.local_engine import score_lake
+        from trajcheck.eval.detect.estimator import Detector
+        from trajcheck.eval.engines.local import score_lake
 
         if address is not None and engine is not Engine.ray:
             raise typer.BadParameter("--address needs --engine ray", param_hint="--address")
         if not model.is_file():
             raise DetectorFileError(f"{model}: no such model file")
         if engine is Engine.ray:
-            from trajcheck.eval.engine_ray import score_lake_ray
+            from trajcheck.eval.engines.ray import score_lake_ray
 
             # The driver only plans and merges: the model's tensors stay off its GPU.
             det = Detector.load(model, device="cpu")

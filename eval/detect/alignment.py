@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import torch
 
-from trajcheck.eval.curve import GridCurve
+from trajcheck.eval.detect.curve import GridCurve
 
 __all__ = ["register_offset"]
 

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import typer
 
-from trajcheck.eval.cli_support import user_errors
+from trajcheck.eval.cli.support import user_errors
 
 #: Exit status of `--fail-on` when a run matches (1 is for errors, 2 for unbuilt commands).
 EXIT_FLAGGED = 3
@@ -58,7 +58,7 @@ def register(app: typer.Typer) -> None:
 
         Where the lake has ground truth, adds the metrics with bootstrap intervals over runs.
         """
-        from trajcheck.eval.report import print_summary, report_from_paths, summary_json
+        from trajcheck.eval.report.render import print_summary, report_from_paths, summary_json
 
         result = report_from_paths(
             scores, out, lake=lake, model=model, figures=figures, n_boot=bootstrap, seed=seed

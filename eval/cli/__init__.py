@@ -1,9 +1,9 @@
 """The `trajcheck` command: a thin typer layer over the stages' Python APIs.
 
-Each subcommand lives in its own module (`cli_simulate`, `cli_ingest`, `cli_detect`,
-`cli_report`, `cli_compare`, `cli_demo`) and only parses options, calls the API and prints.
+Each command group lives in its own module (`simulate`, `ingest`, `detect`, `report`,
+`compare`, `demo`) and only parses options, calls the API and prints.
 Library errors become one `Error: ...` line and a non-zero exit, never a traceback
-(`cli_support`).
+(`support`).
 """
 
 from __future__ import annotations
@@ -12,15 +12,8 @@ import sys
 
 import typer
 
-from trajcheck.eval import (
-    cli_compare,
-    cli_demo,
-    cli_detect,
-    cli_ingest,
-    cli_report,
-    cli_simulate,
-)
-from trajcheck.eval.cli_support import EXIT_NOT_AVAILABLE, not_available, user_errors
+from trajcheck.eval.cli import compare, demo, detect, ingest, report, simulate
+from trajcheck.eval.cli.support import EXIT_NOT_AVAILABLE, not_available, user_errors
 
 __all__ = ["EXIT_NOT_AVAILABLE", "app", "main", "not_available", "user_errors"]
 
@@ -32,7 +25,7 @@ app = typer.Typer(
     pretty_exceptions_enable=False,
 )
 
-for _module in (cli_simulate, cli_ingest, cli_detect, cli_report, cli_compare, cli_demo):
+for _module in (simulate, ingest, detect, report, compare, demo):
     _module.register(app)
 
 

@@ -39,10 +39,10 @@ from typing import Any
 import pandas as pd
 import pyarrow as pa
 
-from trajcheck.eval.detector import Detector
-from trajcheck.eval.detector_io import to_bytes
-from trajcheck.eval.errors import EvalError
-from trajcheck.eval.local_engine import (
+from trajcheck.eval.detect.estimator import Detector
+from trajcheck.eval.detect.model_file import to_bytes
+from trajcheck.eval.detect.scoring import score_frame
+from trajcheck.eval.engines.local import (
     RUNS_SCHEMA,
     SAMPLES_DIR,
     ScoreReport,
@@ -50,7 +50,13 @@ from trajcheck.eval.local_engine import (
     plan_scoring,
     write_atomic,
 )
-from trajcheck.eval.scoring import score_frame
+from trajcheck.eval.errors import (
+    EvalError,
+    RayConnectError,
+    RayEngineError,
+    RayNotInstalledError,
+    RayTimeoutError,
+)
 from trajcheck.ingest import Lake
 from trajcheck.ingest.layout import PARTITION
 
@@ -72,30 +78,6 @@ INSTALL_HINT = 'pip install "trajcheck[ray]"'
 
 #: Ray's loggers that print on the driver; quietened while the engine runs.
 _RAY_LOGGERS = ("ray", "ray.data")
-
-
-class RayEngineError(EvalError, RuntimeError):
-    """The Ray engine could not run (Ray missing, no cluster, a timeout)."""
-
-
-class RayNotInstalledError(RayEngineError, ImportError):
-    """`--engine ray` without Ray installed."""
-
-
-class RayConnectError(RayEngineError, ConnectionError):
-    """No Ray cluster at the given address."""
-
-
-class RayTimeoutError(RayEngineError, TimeoutError):
-    """Scoring on Ray took longer than the given timeout.
-
-    running: on a Ray the engine did not start (which it leaves running), the thread still
-    consuming the pipeline, which ends with it; None where the engine stopped its own Ray.
-    """
-
-    def __init__(self, message: str, running: threading.Thread | None = None) -> None:
-        super().__init__(message)
-        self.running = running
 
 
 def import_ray() -> ModuleType:

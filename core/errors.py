@@ -1,0 +1,17 @@
+"""Errors raised by trajcheck.core; each names the input and says what to do."""
+
+from __future__ import annotations
+
+__all__ = ["CoreError", "KinematicsError", "TomlFileError"]
+
+
+class CoreError(Exception):
+    """Base class of every error trajcheck.core raises for bad input or bad use."""
+
+
+class KinematicsError(CoreError, ValueError):
+    """Bad input to the kinematics (array shapes, an unreadable robot description)."""
+
+
+class TomlFileError(CoreError, ValueError):
+    """A TOML file is missing, unreadable, not TOML, or has a key nobody reads."""
