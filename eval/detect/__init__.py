@@ -5,104 +5,28 @@ The method is docs/method.md §5-7.
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
-
-from trajcheck.core.lazy import lazy_exports
-
-if TYPE_CHECKING:
-    from trajcheck.eval.detect.alignment import (
-        register_offset,
-    )
-    from trajcheck.eval.detect.calibration import (
-        RunStatistic,
-        first_alarm,
-        run_mean_statistic,
-        run_statistic,
-        threshold_from_loo,
-    )
-    from trajcheck.eval.detect.curve import (
-        GridCurve,
-        horner,
-        piece,
-        sample_curve,
-    )
-    from trajcheck.eval.detect.estimator import (
-        Detector,
-        RunsLike,
-    )
-    from trajcheck.eval.detect.groups import (
-        COM_GROUP,
-        COM_VELOCITY_GROUP,
-        channel_groups,
-        is_channel,
-    )
-    from trajcheck.eval.detect.local_stats import (
-        CellSums,
-        LocalStats,
-        cell_sums,
-        hotelling_quantile,
-        local_stats,
-        predictive_score,
-    )
-    from trajcheck.eval.detect.model_file import (
-        FORMAT,
-        FORMAT_VERSION,
-        load,
-        save,
-        to_bytes,
-    )
-    from trajcheck.eval.detect.projection import (
-        GroupedCurve,
-        group_curve,
-        project,
-    )
-    from trajcheck.eval.detect.scoring import (
-        LABELS,
-        RunScores,
-        ScoringModel,
-        score_frame,
-        score_run,
-    )
-
-# torch and friends load on first use, so that `trajcheck --help` starts fast.
-_LAZY = {
-    "COM_GROUP": "groups",
-    "COM_VELOCITY_GROUP": "groups",
-    "CellSums": "local_stats",
-    "Detector": "estimator",
-    "FORMAT": "model_file",
-    "FORMAT_VERSION": "model_file",
-    "GridCurve": "curve",
-    "GroupedCurve": "projection",
-    "LABELS": "scoring",
-    "LocalStats": "local_stats",
-    "RunScores": "scoring",
-    "RunStatistic": "calibration",
-    "RunsLike": "estimator",
-    "ScoringModel": "scoring",
-    "cell_sums": "local_stats",
-    "channel_groups": "groups",
-    "first_alarm": "calibration",
-    "group_curve": "projection",
-    "horner": "curve",
-    "hotelling_quantile": "local_stats",
-    "is_channel": "groups",
-    "load": "model_file",
-    "local_stats": "local_stats",
-    "piece": "curve",
-    "predictive_score": "local_stats",
-    "project": "projection",
-    "register_offset": "alignment",
-    "run_mean_statistic": "calibration",
-    "run_statistic": "calibration",
-    "sample_curve": "curve",
-    "save": "model_file",
-    "score_frame": "scoring",
-    "score_run": "scoring",
-    "threshold_from_loo": "calibration",
-    "to_bytes": "model_file",
-}
-__getattr__ = lazy_exports(__name__, _LAZY)
+from trajcheck.eval.detect.alignment import register_offset
+from trajcheck.eval.detect.calibration import (
+    RunStatistic,
+    first_alarm,
+    run_mean_statistic,
+    run_statistic,
+    threshold_from_loo,
+)
+from trajcheck.eval.detect.curve import GridCurve, horner, piece, sample_curve
+from trajcheck.eval.detect.estimator import Detector, RunsLike
+from trajcheck.eval.detect.groups import COM_GROUP, COM_VELOCITY_GROUP, channel_groups, is_channel
+from trajcheck.eval.detect.local_stats import (
+    CellSums,
+    LocalStats,
+    cell_sums,
+    hotelling_quantile,
+    local_stats,
+    predictive_score,
+)
+from trajcheck.eval.detect.model_file import FORMAT, FORMAT_VERSION, load, save, to_bytes
+from trajcheck.eval.detect.projection import GroupedCurve, group_curve, project
+from trajcheck.eval.detect.scoring import LABELS, RunScores, ScoringModel, score_frame, score_run
 
 __all__ = [
     "COM_GROUP",

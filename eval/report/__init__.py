@@ -4,92 +4,43 @@ Markdown and HTML, figures.
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
-
-from trajcheck.core.lazy import lazy_exports
-
-if TYPE_CHECKING:
-    from trajcheck.eval.report.figures import (
-        Panel,
-        channel_unit,
-        render_panels,
-    )
-    from trajcheck.eval.report.metrics import (
-        Interval,
-        RankedSamples,
-        RunTruth,
-        average_precision,
-        bootstrap_runs,
-        evaluate,
-        event_recall,
-        in_intervals,
-        precision_recall_f1,
-        precision_recall_f1_counts,
-        roc_auc,
-        summary_quantiles,
-        top_k_accuracy,
-    )
-    from trajcheck.eval.report.render import (
-        REPORT_SCHEMA,
-        DetectorFigures,
-        FigureSource,
-        Report,
-        ReportError,
-        Scores,
-        build_report,
-        flagged_figures,
-        metric_table,
-        nominal_rates,
-        print_summary,
-        read_scores,
-        report_from_paths,
-        run_table,
-        summarize,
-        summary_json,
-        truth_from_lake,
-        truth_from_runs_table,
-        write_report,
-    )
-
-# torch and friends load on first use, so that `trajcheck --help` starts fast.
-_LAZY = {
-    "DetectorFigures": "render",
-    "FigureSource": "render",
-    "Interval": "metrics",
-    "Panel": "figures",
-    "REPORT_SCHEMA": "render",
-    "RankedSamples": "metrics",
-    "Report": "render",
-    "ReportError": "render",
-    "RunTruth": "metrics",
-    "Scores": "render",
-    "average_precision": "metrics",
-    "bootstrap_runs": "metrics",
-    "build_report": "render",
-    "channel_unit": "figures",
-    "evaluate": "metrics",
-    "event_recall": "metrics",
-    "flagged_figures": "render",
-    "in_intervals": "metrics",
-    "metric_table": "render",
-    "nominal_rates": "render",
-    "precision_recall_f1": "metrics",
-    "precision_recall_f1_counts": "metrics",
-    "print_summary": "render",
-    "read_scores": "render",
-    "render_panels": "figures",
-    "report_from_paths": "render",
-    "roc_auc": "metrics",
-    "run_table": "render",
-    "summarize": "render",
-    "summary_json": "render",
-    "summary_quantiles": "metrics",
-    "top_k_accuracy": "metrics",
-    "truth_from_lake": "render",
-    "truth_from_runs_table": "render",
-    "write_report": "render",
-}
-__getattr__ = lazy_exports(__name__, _LAZY)
+from trajcheck.eval.report.figures import Panel, channel_unit, render_panels
+from trajcheck.eval.report.metrics import (
+    Interval,
+    RankedSamples,
+    RunTruth,
+    average_precision,
+    bootstrap_runs,
+    evaluate,
+    event_recall,
+    in_intervals,
+    precision_recall_f1,
+    precision_recall_f1_counts,
+    roc_auc,
+    summary_quantiles,
+    top_k_accuracy,
+)
+from trajcheck.eval.report.render import (
+    REPORT_SCHEMA,
+    DetectorFigures,
+    FigureSource,
+    Report,
+    ReportError,
+    Scores,
+    build_report,
+    flagged_figures,
+    metric_table,
+    nominal_rates,
+    print_summary,
+    read_scores,
+    report_from_paths,
+    run_table,
+    summarize,
+    summary_json,
+    truth_from_lake,
+    truth_from_runs_table,
+    write_report,
+)
 
 __all__ = [
     "REPORT_SCHEMA",
