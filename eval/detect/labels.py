@@ -1,0 +1,25 @@
+"""The verdict/label vocabulary: the words for a run's verdict and a sample's label.
+
+One home for these words: the scorer writes them (eval/detect/scoring.py), the SCORES contract
+checks them (eval/engines/scores.py), the report counts them (eval/report/). The order is the
+order of the categorical dtype stored in SCORES (docs/method.md §6), so it must not change.
+"""
+
+from __future__ import annotations
+
+__all__ = ["ANOMALOUS", "LABELS", "NORMAL", "UNKNOWN", "VERDICTS"]
+
+NORMAL = "normal"
+"""The run (sample) is explained by the model of normal behaviour."""
+
+ANOMALOUS = "anomalous"
+"""The run raised an alarm (the sample's score is over the threshold)."""
+
+UNKNOWN = "unknown"
+"""The model has too little support to tell (no alarm and too few known samples)."""
+
+LABELS: tuple[str, str, str] = (NORMAL, ANOMALOUS, UNKNOWN)
+"""A sample's label, in the order of SCORES' categorical dtype."""
+
+VERDICTS: tuple[str, str, str] = LABELS
+"""A run's verdict: the same three words as a sample's label."""
