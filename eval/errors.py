@@ -1,12 +1,15 @@
 """Errors raised by trajcheck.eval; each names the input and says what to do.
 
 One module for the whole stage (detector, engines, report, experiment, baselines): a caller
-catches `EvalError` for any of them, or the built-in each also derives from.
+catches `EvalError` for any of them, or the built-in each also derives from. "Not fitted" is
+the model's `NotFittedError` (one class for a spline and a detector), re-exported here.
 """
 
 from __future__ import annotations
 
 from typing import TYPE_CHECKING
+
+from trajcheck.model.errors import NotFittedError
 
 if TYPE_CHECKING:
     import threading
@@ -32,10 +35,6 @@ __all__ = [
 
 class EvalError(Exception):
     """Base class of every error trajcheck.eval raises for bad input or bad use."""
-
-
-class NotFittedError(EvalError, ValueError, AttributeError):
-    """A detector was used before `fit` or `load`."""
 
 
 class TrainingDataError(EvalError, ValueError):
