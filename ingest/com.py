@@ -1,4 +1,4 @@
-"""Derived centre-of-mass channels, from the simulator's batched forward kinematics.
+"""Derived centre-of-mass channels, from the batched forward kinematics in `trajcheck.core`.
 
 World frame when the source carries the base pose (odometry), otherwise the stance foot's
 frame as the paper computes it without a base pose. Velocities are exact time derivatives

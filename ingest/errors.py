@@ -27,6 +27,13 @@ class NoJointStateError(SourceError):
     """A bag has no usable sensor_msgs/JointState topic, or no valid message on it."""
 
 
+class NoProfileError(SourceError):
+    """A reader gave samples before it knew the robot profile (a defect in that reader).
+
+    The message names the file; like any SourceError it fails that file only.
+    """
+
+
 class ParquetSchemaError(SourceError, KeyError):
     """A Parquet file lacks the columns its layout needs (see `ParquetMapping`)."""
 

@@ -14,7 +14,7 @@ from trajcheck.ingest import com as com_mod
 from trajcheck.ingest.bag import BagRun
 from trajcheck.ingest.channels import Piece, lake_channels
 from trajcheck.ingest.clean import null_invalid, sort_dedupe
-from trajcheck.ingest.errors import SourceError
+from trajcheck.ingest.errors import NoProfileError, SourceError
 from trajcheck.ingest.lake import Lake
 from trajcheck.ingest.layout import runs_file
 from trajcheck.ingest.parquet_source import ParquetMapping, ParquetSource
@@ -27,7 +27,7 @@ from trajcheck.ingest.runs_row import (
     truth_fields,
 )
 from trajcheck.ingest.sources import PARQUET, Source, discover
-from trajcheck.ingest.writer import CommitHook, RunWriter, _no_hook, sweep
+from trajcheck.ingest.writer import CommitHook, RunWriter, no_hook, sweep
 
 #: progress(done, total, path): called after each source.
 Progress = Callable[[int, int, Path], None]
@@ -99,7 +99,7 @@ def ingest_paths(
     com: bool = True,
     device: str | None = None,
     rows_per_piece: int = 16384,
-    _hook: CommitHook = _no_hook,
+    commit_hook: CommitHook = no_hook,
 ) -> IngestReport:
     """Ingest bags and Parquet files (files, folders searched recursively, globs) into `lake`.
 
@@ -107,6 +107,7 @@ def ingest_paths(
     robot: a profile name (see `builtin_profiles`); None detects it from the joint names.
     mapping: Parquet column names; com: compute derived CoM channels where the robot is known.
     rows_per_piece: samples decoded before they are written; bounds memory.
+    commit_hook: called with a stage name at each commit step (tests kill an ingest there).
     """
     lake = lake if isinstance(lake, Lake) else Lake(lake)
     lake.path.mkdir(parents=True, exist_ok=True)
@@ -117,7 +118,7 @@ def ingest_paths(
         rows_per_piece=rows_per_piece,
         com=com,
         device=device,
-        hook=_hook,
+        hook=commit_hook,
     )
     sources, problems = discover(paths)
     report = IngestReport()
@@ -145,52 +146,56 @@ def _ingest_source(source: Source, lake: Lake, opts: _Options) -> SourceResult:
     except OSError as err:
         raise SourceError(f"{source.path}: cannot read: {err.strerror or err}") from err
     if source.format != PARQUET:
-        run_id = make_run_id(sha)
-        if runs_file(lake.path, run_id).exists():
-            return SourceResult(source.path, SKIPPED, [run_id])
-        bag = BagRun(source, profile=opts.profile, rows_per_piece=opts.rows_per_piece)
-        added, n = _write_run(
-            lake,
-            run_id,
-            None,
-            source,
-            sha,
-            source.format,
-            bag.pieces(),
-            lambda: bag.profile,
-            opts,
-            stamps=bag.stamps,
-            dropped=bag.dropped,
-            notes=bag.notes,
-            truth=lambda: _sidecar_truth(source, bag.truth, bag.truth_origin),
-        )
-        return SourceResult(source.path, ADDED if added else SKIPPED, [run_id], n)
+        return _ingest_bag(source, sha, lake, opts)
+    return _ingest_parquet(source, sha, lake, opts)
+
+
+def _ingest_bag(source: Source, sha: str, lake: Lake, opts: _Options) -> SourceResult:
+    run_id = make_run_id(sha)
+    if runs_file(lake.path, run_id).exists():
+        return SourceResult(source.path, SKIPPED, [run_id])
+    bag = BagRun(source, profile=opts.profile, rows_per_piece=opts.rows_per_piece)
+    run = RunInput(
+        run_id=run_id,
+        key=None,
+        source=source,
+        sha=sha,
+        fmt=source.format,
+        pieces=bag.pieces(),
+        profile_of=lambda: bag.profile,
+        stamps=bag.stamps,
+        dropped=bag.dropped,
+        notes=bag.notes,
+        truth=lambda: _sidecar_truth(source, bag.truth, bag.truth_origin),
+    )
+    added, n = _write_run(lake, run, opts)
+    return SourceResult(source.path, ADDED if added else SKIPPED, [run_id], n)
+
+
+def _ingest_parquet(source: Source, sha: str, lake: Lake, opts: _Options) -> SourceResult:
     pqs = ParquetSource(
         source, mapping=opts.mapping, profile=opts.profile, rows_per_piece=opts.rows_per_piece
     )
-    runs = pqs.runs()
     ids, total, any_added = [], 0, False
-    for run in runs:
-        run_id = make_run_id(sha, run.key)
+    for prun in pqs.runs():
+        run_id = make_run_id(sha, prun.key)
         ids.append(run_id)
         if runs_file(lake.path, run_id).exists():
             continue
-        stamps = Counter({run.timestamp_source: 1})
-        added, n = _write_run(
-            lake,
-            run_id,
-            run.key,
-            source,
-            sha,
-            run.format,
-            run.pieces,
-            lambda r=run: r.profile,
-            opts,
-            stamps=stamps,
-            dropped=run.dropped,
-            notes=run.notes,
+        run = RunInput(
+            run_id=run_id,
+            key=prun.key,
+            source=source,
+            sha=sha,
+            fmt=prun.format,
+            pieces=prun.pieces,
+            profile_of=lambda r=prun: r.profile,
+            stamps=Counter({prun.timestamp_source: 1}),
+            dropped=prun.dropped,
+            notes=prun.notes,
             truth=lambda: _sidecar_truth(source, pqs.truth, pqs.truth and "Parquet metadata"),
         )
+        added, n = _write_run(lake, run, opts)
         any_added |= added
         total += n
     return SourceResult(source.path, ADDED if any_added else SKIPPED, ids, total)
@@ -226,62 +231,103 @@ def _merge(
     return merged.t_ns, merged.joints[:, :, 0]
 
 
-def _write_run(
-    lake: Lake,
-    run_id: str,
-    key: str | None,
-    source: Source,
-    sha: str,
-    fmt: str,
-    pieces: Iterator[Piece],
-    profile_of: Callable[[], RobotProfile | None],
-    opts: _Options,
-    *,
-    stamps: Counter[str],
-    dropped: Counter[str],
-    notes: list[str],
-    truth: Callable[[], tuple[str | None, str | None, list[str]]],
-) -> tuple[bool, int]:
-    counts: Counter[str] = Counter()
+#: () -> (ground-truth JSON text or None, where it came from or None, notes on it).
+TruthOf = Callable[[], tuple[str | None, str | None, list[str]]]
+
+
+@dataclass
+class RunInput:
+    """One run as its reader describes it: identity, provenance and the pieces to write.
+
+    pieces: the reader's raw pieces (not yet cleaned or sorted).
+    profile_of: the reader's robot profile; it must be known once the first piece is out.
+    stamps, dropped, notes: the reader's timestamp-source counts, dropped-message counts and
+        remarks; complete once `pieces` is exhausted.
+    truth: reads the ground truth (called once, after the samples are staged).
+    """
+
+    run_id: str
+    key: str | None
+    source: Source
+    sha: str
+    fmt: str
+    pieces: Iterator[Piece]
+    profile_of: Callable[[], RobotProfile | None]
+    stamps: Counter[str]
+    dropped: Counter[str]
+    notes: list[str]
+    truth: TruthOf
+
+
+def _profile(run: RunInput) -> RobotProfile:
+    profile = run.profile_of()
+    if profile is None:
+        raise NoProfileError(
+            f"{run.source.path}: the reader gave samples before it knew the robot profile"
+        )
+    return profile
+
+
+@dataclass
+class _Staging:
+    """One run being written: the writer is made at the first piece, when the profile is known."""
+
+    lake: Lake
+    run: RunInput
+    opts: _Options
+    counts: Counter[str] = field(default_factory=Counter)
     writer: RunWriter | None = None
+    profile: RobotProfile | None = None
+    with_com: bool = False
     frame: str | None = None
-    try:
-        for raw in pieces:
-            profile = profile_of()
-            assert profile is not None  # set by the reader before its first piece
-            if writer is None:
-                use_com = opts.com and profile.has_com
-                channels = lake_channels(profile.joint_names, com=use_com)
-                writer = RunWriter(lake.path, run_id, channels, hook=opts.hook)
-            piece = sort_dedupe(null_invalid(raw, counts), counts)
+
+    def stage(self) -> tuple[RunWriter, RobotProfile]:
+        """Clean and stage every piece; the run's writer and profile. SourceError when empty."""
+        for raw in self.run.pieces:
+            writer, profile = self.writer, self.profile
+            if writer is None or profile is None:
+                writer, profile = self._open()
+            piece = sort_dedupe(null_invalid(raw, self.counts), self.counts)
             if len(piece) == 0:
                 continue
             values = piece.flat()
-            if use_com:
-                frame = com_mod.com_frame(piece)
-                com = com_mod.com_values(piece, profile.joint_names, device=opts.device)
+            if self.with_com:
+                self.frame = com_mod.com_frame(piece)
+                com = com_mod.com_values(piece, profile.joint_names, device=self.opts.device)
                 values = np.concatenate([values, com], axis=1)
             writer.write_piece(piece.t_ns, values)
-        if writer is None or writer.n_rows == 0:
+        if self.writer is None or self.profile is None or self.writer.n_rows == 0:
+            dropped = self.run.dropped + self.counts
             raise SourceError(
-                f"{source.path}: no valid sample to ingest"
-                + (f" (dropped: {dict(dropped + counts)})" if (dropped + counts) else "")
+                f"{self.run.source.path}: no valid sample to ingest"
+                + (f" (dropped: {dict(dropped)})" if dropped else "")
             )
-        intervals, t_start, t_end = writer.finish(lambda t, v: _merge(t, v, counts))
-        truth_text, origin, truth_notes = truth()
+        return self.writer, self.profile
+
+    def _open(self) -> tuple[RunWriter, RobotProfile]:
+        profile = _profile(self.run)
+        self.with_com = self.opts.com and profile.has_com
+        channels = lake_channels(profile.joint_names, com=self.with_com)
+        self.writer = RunWriter(self.lake.path, self.run.run_id, channels, hook=self.opts.hook)
+        self.profile = profile
+        return self.writer, profile
+
+    def runs_row(self, writer: RunWriter, profile: RobotProfile) -> dict[str, object]:
+        """The runs/ row (see `RUNS_SCHEMA`); resolves overlaps and rebases `t` first."""
+        run = self.run
+        intervals, t_start, t_end = writer.finish(lambda t, v: _merge(t, v, self.counts))
+        truth_text, origin, truth_notes = run.truth()
         labels, label_notes = truth_fields(truth_text, t_start)
-        all_counts = dropped + counts
+        all_counts = run.dropped + self.counts
         n_dropped, reasons, n_nulled = split_counts(all_counts)
         n = writer.n_rows
-        profile = profile_of()
-        assert profile is not None
-        src = [k for k, v in stamps.items() if v]
-        row: dict[str, object] = {
-            "run_id": run_id,
-            "run_key": key,
-            "source_path": str(source.path.resolve()),
-            "source_sha256": sha,
-            "format": fmt,
+        src = [k for k, v in run.stamps.items() if v]
+        return {
+            "run_id": run.run_id,
+            "run_key": run.key,
+            "source_path": str(run.source.path.resolve()),
+            "source_sha256": run.sha,
+            "format": run.fmt,
             "robot": profile.name,
             "truth": truth_text,
             **labels,
@@ -296,19 +342,26 @@ def _write_run(
             "n_nulled": n_nulled,
             "cleaning": json.dumps({k: v for k, v in sorted(all_counts.items()) if v}),
             "timestamp_source": src[0] if len(src) == 1 else "mixed",
-            "com_frame": frame,
+            "com_frame": self.frame,
             "channels": json.dumps(writer.channels),
             "notes": "; ".join(
-                [*notes, *truth_notes, *label_notes]
+                [*run.notes, *truth_notes, *label_notes]
                 + ([f"ground truth from {origin}"] if origin else [])
-                + ([f"timestamps: {dict(stamps)}"] if len(src) > 1 else [])
+                + ([f"timestamps: {dict(run.stamps)}"] if len(src) > 1 else [])
             )
             or None,
             "schema_version": schema_version(),
         }
-        added = writer.commit(row)
-        writer = None
-        return added, n
+
+
+def _write_run(lake: Lake, run: RunInput, opts: _Options) -> tuple[bool, int]:
+    """Stage, describe and commit one run: (added, samples). The staging goes on any error."""
+    staging = _Staging(lake, run, opts)
+    try:
+        writer, profile = staging.stage()
+        added = writer.commit(staging.runs_row(writer, profile))
+        staging.writer = None  # committed: nothing left to abort
+        return added, writer.n_rows
     finally:
-        if writer is not None:
-            writer.abort()
+        if staging.writer is not None:
+            staging.writer.abort()

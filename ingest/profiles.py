@@ -3,8 +3,8 @@
 A profile is data: a name, the canonical joint names in their canonical order (that order is
 the lake's channel order) and aliases (other names a log may use for the same joint). The
 Atlas-like profile takes its canonical names from `trajcheck.core.robot.JOINT_NAMES` and
-accepts the first DRC Atlas model's (v1) names as aliases, so a log from the original model
-ingests with canonical names (mapping from /work/shared/ATLAS.md).
+accepts the first DRC Atlas model's (v1) names as aliases, built from
+`trajcheck.core.robot.V1_TO_V3`, so a log from the original model ingests with canonical names.
 """
 
 from __future__ import annotations
@@ -12,24 +12,8 @@ from __future__ import annotations
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 
+from trajcheck.core.robot import JOINT_NAMES, V1_TO_V3
 from trajcheck.ingest.errors import ProfileError
-
-#: Fallback canonical order, used only while `trajcheck.core.robot` is not importable.
-_ATLAS_V3_NAMES: tuple[str, ...] = (
-    "back_bkz", "back_bky", "back_bkx", "neck_ry",
-    "l_leg_hpz", "l_leg_hpx", "l_leg_hpy", "l_leg_kny", "l_leg_aky", "l_leg_akx",
-    "r_leg_hpz", "r_leg_hpx", "r_leg_hpy", "r_leg_kny", "r_leg_aky", "r_leg_akx",
-    "l_arm_shy", "l_arm_shx", "l_arm_ely", "l_arm_elx", "l_arm_wry", "l_arm_wrx",
-    "r_arm_shy", "r_arm_shx", "r_arm_ely", "r_arm_elx", "r_arm_wry", "r_arm_wrx",
-)  # fmt: skip
-
-#: v1 (2013 DRC Atlas) joint-name suffixes -> v3 suffixes, per limb group.
-_V1_TO_V3 = {
-    "leg": {"uhz": "hpz", "mhx": "hpx", "lhy": "hpy", "kny": "kny", "uay": "aky", "lax": "akx"},
-    "arm": {"usy": "shy", "shx": "shx", "ely": "ely", "elx": "elx", "uwy": "wry", "mwx": "wrx"},
-}
-_V1_TRUNK = {"back_lbz": "back_bkz", "back_mby": "back_bky", "back_ubx": "back_bkx"}
-_V1_NECK = {"neck_ay": "neck_ry"}
 
 
 @dataclass(frozen=True)
@@ -75,21 +59,20 @@ class RobotProfile:
         return bool(names) and all(n in self._lookup for n in names)
 
 
-def _atlas_canonical_names() -> tuple[str, ...]:
-    try:
-        from trajcheck.core.robot import JOINT_NAMES
-    except ImportError:  # the simulator stage is optional at import time
-        return _ATLAS_V3_NAMES
-    return tuple(JOINT_NAMES)
+def atlas_v1_aliases() -> dict[str, str]:
+    """v1 joint name -> canonical (v3) name, for every v1 name that differs from its v3 name.
 
-
-def _atlas_v1_aliases() -> dict[str, str]:
-    aliases = dict(_V1_TRUNK) | dict(_V1_NECK)
-    for side in ("l", "r"):
-        for limb, table in _V1_TO_V3.items():
-            for old, new in table.items():
-                if old != new:
-                    aliases[f"{side}_{limb}_{old}"] = f"{side}_{limb}_{new}"
+    `V1_TO_V3` maps name parts: limb parts (`leg_*`, `arm_*`) take an `l_` or `r_` side prefix;
+    the trunk and neck parts are whole names.
+    """
+    aliases: dict[str, str] = {}
+    for old, new in V1_TO_V3.items():
+        if old == new:
+            continue
+        if old.startswith(("leg_", "arm_")):
+            aliases |= {f"{side}_{old}": f"{side}_{new}" for side in ("l", "r")}
+        else:
+            aliases[old] = new
     return aliases
 
 
@@ -97,8 +80,8 @@ def atlas_like_profile() -> RobotProfile:
     """The project's Atlas-like humanoid (canonical v3 names; v1 names as aliases)."""
     return RobotProfile(
         name="atlas_like",
-        joint_names=_atlas_canonical_names(),
-        aliases=_atlas_v1_aliases(),
+        joint_names=JOINT_NAMES,
+        aliases=atlas_v1_aliases(),
         has_com=True,
     )
 

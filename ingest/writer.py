@@ -38,8 +38,9 @@ from trajcheck.ingest.layout import (
 CommitHook = Callable[[str], None]
 
 
-def _no_hook(stage: str) -> None:
-    return None
+def no_hook(stage: str) -> None:
+    """The default `CommitHook`: does nothing."""
+    return
 
 
 @dataclass
@@ -60,7 +61,7 @@ class RunWriter:
     lake: Path
     run_id: str
     channels: list[str]
-    hook: CommitHook = _no_hook
+    hook: CommitHook = no_hook
     counts: Counter[str] = field(default_factory=Counter)
     _pieces: list[_PieceFile] = field(default_factory=list)
     _t0: int | None = None

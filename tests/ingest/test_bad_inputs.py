@@ -435,3 +435,26 @@ def test_every_publisher_on_the_joint_topic_is_read(tmp_path: Path) -> None:
             w.write(a if i % 2 else b, 1_000_000 * (i + 1) + 10, raw)
     report = ingest_paths([path], tmp_path / "lake", com=False)
     assert report.added[0].n_samples == 6
+
+
+def test_a_reader_without_a_profile_fails_its_file_only(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A reader that yields samples before it knows the robot is a defect: a clear error
+    naming the file, nothing committed."""
+    from trajcheck.ingest import NoProfileError
+    from trajcheck.ingest import bag as bag_mod
+
+    bag = write_bag(tmp_path / "run", "ros1", make_recording(10))
+    real = bag_mod.BagRun.pieces
+
+    def pieces(self: bag_mod.BagRun):  # type: ignore[no-untyped-def]
+        for piece in real(self):
+            self.profile = None
+            yield piece
+
+    monkeypatch.setattr(bag_mod.BagRun, "pieces", pieces)
+    with pytest.raises(NoProfileError, match=r"before it knew the robot profile"):
+        ingest_paths([bag], tmp_path / "lake", com=False, strict=True)
+    msg = _one_error(bag, tmp_path / "lake")
+    assert "robot profile" in msg

@@ -55,7 +55,7 @@ def _child(lake: Path, bag: Path, stage: str) -> subprocess.CompletedProcess[str
         def hook(stage):
             if stage == {stage!r}:
                 os._exit(9)  # as abrupt as a kill: no cleanup, no finally
-        ingest_paths([{str(bag)!r}], {str(lake)!r}, com=False, _hook=hook)
+        ingest_paths([{str(bag)!r}], {str(lake)!r}, com=False, commit_hook=hook)
     """)
     return subprocess.run([PY, "-c", code], capture_output=True, text=True, check=False)
 
