@@ -1,8 +1,8 @@
 """Sufficient statistics of samples on knots: exact ties, or M cells of the time axis.
 
 Replacing the samples of one knot by their summed weight and weighted mean value changes the
-penalised least-squares objective only by a constant, so the fit is exact for ties (METHOD.md
-section 2). On the scalable path each cell of the time axis becomes two pseudo-samples that
+penalised least-squares objective only by a constant, so the fit is exact for ties (docs/method.md
+§2.7). On the scalable path each cell of the time axis becomes two pseudo-samples that
 keep the cell's sums of w, w t, w t^2, w y and w t y (`_two_point_cells`): for a fit that is
 quadratic within a cell the objective changes only by a constant, so the binning error is
 third order in the cell width. (One knot per cell at the mean time, the obvious reduction, moves
@@ -47,32 +47,27 @@ def bin_samples(
     t: (N,) s; Y: (N, C) with zeros where w is 0; w: (N, C), or (N, 1) when every channel
     shares the weights, >= 0; cells: None for one knot per distinct time (exact), else the
     number of equal cells over [min t, max t] (empty cells are dropped). scatter: also compute
-    rss_within (only GCV needs it; 0 otherwise). On the exact path rss_within is the scatter of
-    tied samples about their mean. On the cell path it is the scatter about each cell's
-    weighted straight line, scaled from the `n_k - 2` degrees of freedom it has to the `n_k - 1`
-    that a spline, straight within a cell, leaves (pooled over cells), so that binned GCV sees
-    the raw residual sum of squares.
+    rss_within (only GCV needs it; 0 otherwise). rss_within is what the reduction removes from
+    the weighted residual sum of squares, so that binned GCV sees the raw one: on the exact path
+    the scatter of tied samples about their mean; on the cell path (`_two_point_cells`) each
+    cell's weighted scatter about its weighted straight line in time, summed over cells.
     """
-    C = Y.shape[1]
     row_w = w.amax(1)
     keep = row_w > 0
     if not bool(keep.all()):
         t, Y, w, row_w = t[keep], Y[keep], w[keep], row_w[keep]
     if cells is not None:
         return _two_point_cells(t, Y, w, row_w, cells, scatter)
+    return _exact_knots(t, Y, w, scatter)
+
+
+def _exact_knots(t: torch.Tensor, Y: torch.Tensor, w: torch.Tensor, scatter: bool) -> Binned:
+    """One knot per distinct time: summed weights, weighted means, scatter of the ties."""
+    C = Y.shape[1]
     unit = w.shape[1] == 1 and bool((w == 1).all())
     n_raw = (w > 0).sum(0).to(t.dtype).expand(C)
-    if cells is None:
-        knots, index = torch.unique(t, sorted=True, return_inverse=True)
-        K = knots.shape[0]
-    else:
-        lo, hi = t.min(), t.max()
-        width = torch.clamp((hi - lo) / cells, min=1e-300)
-        raw = torch.clamp(((t - lo) / width).floor().long(), 0, cells - 1)
-        used = torch.bincount(raw, minlength=cells) > 0  # O(N), no sort
-        K = int(used.sum())
-        index = (torch.cumsum(used, 0) - 1)[raw]
-        knots = _sums(index, K, row_w * t) / _sums(index, K, row_w)
+    knots, index = torch.unique(t, sorted=True, return_inverse=True)
+    K = knots.shape[0]
     Wk = _sums(index, K, w)
     wY = Y if unit else w * Y
     if scatter:
@@ -87,26 +82,7 @@ def bin_samples(
         zero = torch.zeros(C, dtype=t.dtype, device=t.device)
         return Binned(knots=knots, W=W_out, Y=Ybar, n_raw=n_raw, rss_within=zero)
     Syy = _sums(index, K, wY * Yc)
-    spread = torch.clamp(Syy - Wk * Ybar * Ybar, min=0.0)  # (K, C)
-    if cells is None:
-        rss_within = spread.sum(0)
-    else:
-        dt = (t - knots[index])[:, None]
-        St = _sums(index, K, w * dt)
-        Stt = _sums(index, K, w * dt * dt)
-        Sty = _sums(index, K, wY * dt)
-        # Weighted line through the cell: remove the part of the scatter the slope explains.
-        Wc = torch.clamp(Wk, min=1e-300)
-        var_t = Stt - St * St / Wc
-        cov = Sty - St * Sy / Wc
-        slope_part = torch.where(var_t > 0, cov * cov / torch.clamp(var_t, min=1e-300), 0.0)
-        line = torch.clamp(spread - slope_part, min=0.0)
-        count = _sums(index, K, (w > 0).to(t.dtype))
-        fit_ok = count >= 3
-        dof_line = torch.where(fit_ok, count - 2.0, 0.0).sum(0)
-        dof_spline = torch.where(count >= 1, count - 1.0, 0.0).sum(0)
-        pooled = torch.where(fit_ok, line, 0.0).sum(0) / torch.clamp(dof_line, min=1.0)
-        rss_within = torch.where(dof_line > 0, pooled * dof_spline, spread.sum(0))
+    rss_within = torch.clamp(Syy - Wk * Ybar * Ybar, min=0.0).sum(0)  # scatter of the ties
     Ymean = torch.where(Wk > 0, Ybar + mean_y[None, :], 0.0)
     return Binned(
         knots=knots,

@@ -3,7 +3,7 @@
 The model is `x' = A x + B u`, `r = C x` with A in the companion form of eq. 8 (last row
 `a_1..a_n`, so `a = 0` is a chain of n integrators), `B = e_n`, `C = e_1`. Times passed here are
 already shifted so that the integration of eq. 11 starts at 0 (the earliest knot); the fit is
-invariant to that shift because the initial state is free (METHOD.md section 2).
+invariant to that shift because the initial state is free (docs/method.md §2.4).
 
 All functions are pure and work on float64 tensors on whatever device their inputs are on.
 """
@@ -115,7 +115,7 @@ def general_gramian(A: torch.Tensor, knots: torch.Tensor) -> torch.Tensor:
 def null_basis(
     A: torch.Tensor | None, t: torch.Tensor, n: int, derivative: int = 0
 ) -> torch.Tensor:
-    """Free-initial-state basis `d^k/dt^k C e^{A t} e_l`, l = 0..n-1 (METHOD.md section 2).
+    """Free-initial-state basis `d^k/dt^k C e^{A t} e_l`, l = 0..n-1 (docs/method.md §2.4).
 
     For integrators (A None) this is the monomials `t^l / l!`. t: (P,) s -> (P, n).
     """

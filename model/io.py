@@ -18,6 +18,7 @@ import torch
 from safetensors import SafetensorError, safe_open
 from safetensors.torch import load_file, save_file
 
+from trajcheck.core.files import atomic_write
 from trajcheck.model.errors import ModelFileError, ModelVersionError
 from trajcheck.model.gramian import companion, integrator_gramian
 from trajcheck.model.piecewise import cubic_coefficients
@@ -31,8 +32,12 @@ FORMAT_VERSION = 1
 _TENSORS = ("knots", "tau", "beta", "rho", "gcv", "n_samples")
 
 
-def _digest(tensors: dict[str, torch.Tensor], header: dict) -> str:
-    """SHA-256 over the header fields (but the digest itself) and every tensor's bytes."""
+def content_digest(tensors: dict[str, torch.Tensor], header: dict) -> str:
+    """Hex SHA-256 over the header fields (but `sha256` itself) and every tensor's bytes.
+
+    The value stored in the header's `sha256` field; `load_spline` refuses a file whose
+    contents give another.
+    """
     h = hashlib.sha256()
     fields = {k: v for k, v in header.items() if k != "sha256"}
     h.update(json.dumps(fields, sort_keys=True).encode())
@@ -43,7 +48,11 @@ def _digest(tensors: dict[str, torch.Tensor], header: dict) -> str:
 
 
 def save_spline(spline: SmoothingSpline, path: str | Path) -> Path:
-    """Write a fitted spline to `path`; returns the path."""
+    """Write a fitted spline to `path` atomically (`trajcheck.core.files.atomic_write`).
+
+    The folder must exist (ModelFileError otherwise); a reader sees the old file or the new
+    one, never part of one. Returns the path.
+    """
     path = Path(path)
     tensors = {
         "knots": spline.knots_,
@@ -65,9 +74,12 @@ def save_spline(spline: SmoothingSpline, path: str | Path) -> Path:
         "rho_param": spline.rho if isinstance(spline.rho, str) else None,
         "knots_param": spline.knots,
     }
-    header["sha256"] = _digest(tensors, header)
+    header["sha256"] = content_digest(tensors, header)
+    metadata = {"trajcheck": json.dumps(header)}
     try:
-        save_file(tensors, str(path), metadata={"trajcheck": json.dumps(header)})
+        if not path.parent.is_dir():
+            raise FileNotFoundError(f"no folder {path.parent}")
+        atomic_write(path, lambda tmp: save_file(tensors, str(tmp), metadata=metadata))
     except (OSError, SafetensorError) as err:
         raise ModelFileError(f"cannot write model file {path}: {err}") from err
     return path
@@ -108,7 +120,7 @@ def _check(path: Path, tensors: dict[str, torch.Tensor], header: dict) -> None:
     for key, kind in (("order", int), ("origin", float), ("y_ndim", int), ("sha256", str)):
         if not isinstance(header.get(key), kind) or isinstance(header.get(key), bool):
             raise ModelFileError(f"{path}: header field {key!r} is missing or not {kind.__name__}")
-    if header["sha256"] != _digest(tensors, header):
+    if header["sha256"] != content_digest(tensors, header):
         raise ModelFileError(f"{path}: checksum does not match the contents (file edited?)")
     n, M = header["order"], tensors["knots"].shape[0]
     C = tensors["tau"].shape[1] if tensors["tau"].ndim == 2 else -1

@@ -1,7 +1,7 @@
 """Piecewise-cubic form of the order-2 integrator spline, for O(log M) evaluation.
 
 For n = 2 and a = 0 the fit `r(t) = sum_j tau_j K(t, s_j) + beta_0 + beta_1 t` is a natural
-cubic spline with knots s_j (METHOD.md section 4): `K(., s_j)` is cubic left of s_j and linear
+cubic spline with knots s_j (docs/method.md §2.5): `K(., s_j)` is cubic left of s_j and linear
 right of it. Its values f_j and second derivatives `f''_j = sum_{l > j} tau_l (s_l - s_j)` at
 the knots fix every piece in closed form; outside [s_0, s_{M-1}] it continues as a straight
 line (the natural boundary conditions, `f'' = 0` at both ends).

@@ -1,7 +1,7 @@
 """One model from many runs: pooled fit (eq. 5-6) with per-run time registration.
 
 The paper pools runs on raw time; runs that are shifted against each other then smear the
-model. trajcheck registers them (METHOD.md section 2): each run r gets a model time
+model. trajcheck registers them (docs/method.md §4): each run r gets a model time
 `s = scales_[r] * t + offsets_[r]`, estimated against the current model by a coarse grid search
 over +-max_offset_s and Gauss-Newton on the standardised residual, then the model is re-fitted
 on the registered samples, a few times over.

@@ -1,6 +1,6 @@
 """Batched solve of the corrected, bordered system of eq. 18 on M knots, for C channels.
 
-With `D = diag(W)` (summed weights per knot) METHOD.md section 2 gives
+With `D = diag(W)` (summed weights per knot) docs/method.md §2.4 gives
 
     [[G + rho D^-1, T], [T^T, 0]] [tau; beta] = [alpha; 0].
 
@@ -13,7 +13,7 @@ factorisation `S T = Q [R; 0]` projects out the null space: with `Q^T S G S Q = 
 
 K22 is symmetric positive semi-definite and shared by every channel with the same weights, so
 one eigendecomposition `K22 = V diag(lam) V^T` solves every channel and every candidate rho
-in O(M^2) (METHOD.md section 4). This also gives generalised cross-validation for free: the
+in O(M^2) (docs/method.md §2.6). This also gives generalised cross-validation for free: the
 weighted residual is `S (alpha - r) = rho sigma`, so `RSS(rho) = rho^2 sum z^2 / (lam + rho)^2`
 with `z = V^T b2`, and `trace(hat) = n + sum lam / (lam + rho)`.
 

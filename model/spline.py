@@ -58,7 +58,7 @@ class SmoothingSpline:
     distinct times, else ~16 ms cells, at most 750, i.e. at most 1500 knots).
     device: None = CUDA when available, else CPU.
 
-    Departures from the paper (METHOD.md section 2): eq. 18 is solved in its corrected form
+    Departures from the paper (docs/method.md §3, §2.4): eq. 18 is solved in its corrected form
     `(G + rho D^-1) tau = alpha`, and the initial state is free (bordered system), which gives
     natural boundary conditions: for order 2 the fit extrapolates linearly outside the data.
 

@@ -1,6 +1,6 @@
 """Uniform grids for the baselines, and the way back to the raw timestamps.
 
-trajcheck itself never resamples (METHOD.md section 1). The established detectors it is
+trajcheck itself never resamples (docs/method.md §1). The established detectors it is
 compared with need uniformly sampled input, so they get it here, and their scores are mapped
 back to every raw sample so that all methods are judged on the same samples.
 """

@@ -39,7 +39,8 @@ def test_equals_scipy_make_smoothing_spline(seed: int, rho: float) -> None:
 @pytest.mark.parametrize("rho", [1e-5, 1e-1, 10.0])
 def test_equals_dense_bordered_solve_on_clustered_times(rho: float) -> None:
     # Bursts of near-coincident times: scipy's banded solver itself loses ~1e-5 here, so the
-    # oracle is an independent dense solve of METHOD.md's bordered system.
+    # oracle is an independent dense solve of the bordered system
+    # (docs/method.md §2.4).
     rng = np.random.default_rng(7)
     t = np.sort(irregular_times(rng, 250, burstiness=200.0))
     y = wiggle(t) + 0.1 * rng.standard_normal(250)

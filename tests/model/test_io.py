@@ -12,7 +12,7 @@ import torch
 from safetensors.torch import save_file
 
 from trajcheck.model import ModelFileError, ModelVersionError, SmoothingSpline
-from trajcheck.model.io import _digest
+from trajcheck.model.io import content_digest
 from trajcheck.model.synthetic import irregular_times, wiggle
 
 
@@ -105,7 +105,7 @@ def test_foreign_safetensors_is_refused(tmp_path: Path) -> None:
 def _resave(path: Path, tensors: dict, header: dict) -> None:
     """Write a file whose checksum is valid for the given (inconsistent) contents."""
     header = {k: v for k, v in header.items() if k != "sha256"}
-    header["sha256"] = _digest(tensors, header)
+    header["sha256"] = content_digest(tensors, header)
     save_file(tensors, str(path), metadata={"trajcheck": json.dumps(header)})
 
 
@@ -147,3 +147,34 @@ def test_missing_file_is_named(tmp_path: Path) -> None:
 def test_unwritable_path_is_named(fitted: SmoothingSpline, tmp_path: Path) -> None:
     with pytest.raises(ModelFileError, match="cannot write model file"):
         fitted.save(tmp_path / "no" / "such" / "dir" / "m.safetensors")
+
+
+def test_a_failed_save_keeps_the_old_file(
+    fitted: SmoothingSpline, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Saves are atomic: a write that dies half-way leaves the previous model and no debris."""
+    import trajcheck.model.io as io
+
+    path = fitted.save(tmp_path / "model.safetensors")
+    before = path.read_bytes()
+
+    def dies(tensors: dict, filename: str, metadata: dict) -> None:
+        Path(filename).write_bytes(b"half a file")
+        raise OSError("disk full")
+
+    monkeypatch.setattr(io, "save_file", dies)
+    with pytest.raises(ModelFileError, match=r"cannot write model file.*disk full"):
+        fitted.save(path)
+    assert path.read_bytes() == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["model.safetensors"]
+
+
+def test_saved_file_has_the_usual_mode(fitted: SmoothingSpline, tmp_path: Path) -> None:
+    import os
+
+    old = os.umask(0o022)
+    try:
+        path = fitted.save(tmp_path / "model.safetensors")
+    finally:
+        os.umask(old)
+    assert path.stat().st_mode & 0o777 == 0o644
