@@ -15,6 +15,9 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
+from trajcheck.eval.detect.labels import ANOMALOUS, UNKNOWN
+from trajcheck.eval.report.values import finite_or_none
+
 __all__ = [
     "Interval",
     "RankedSamples",
@@ -256,11 +259,13 @@ class RunTruth:
 
 
 def _metric(value: float, ci: tuple[float, float], n: int, **extra: object) -> dict[str, object]:
-    return {"value": _finite(value), "ci": [_finite(ci[0]), _finite(ci[1])], "n": n, **extra}
-
-
-def _finite(x: float) -> float | None:
-    return float(x) if x is not None and np.isfinite(x) else None
+    """A metric as JSON: value and interval (None where undefined), the count it rests on."""
+    return {
+        "value": finite_or_none(value),
+        "ci": [finite_or_none(ci[0]), finite_or_none(ci[1])],
+        "n": n,
+        **extra,
+    }
 
 
 def _ratio(num: np.ndarray, den: np.ndarray) -> Callable[[np.ndarray], float]:
@@ -292,135 +297,216 @@ def evaluate(
     runs = runs[runs["run_id"].isin(list(truth))].reset_index(drop=True)
     if runs.empty:
         return {}
-    ids = runs["run_id"].tolist()
-    index = {r: i for i, r in enumerate(ids)}
-    is_anom = np.array([truth[r].anomalous for r in ids])
-    flagged = (runs["verdict"] == "anomalous").to_numpy()
-    stat = runs["statistic"].to_numpy(dtype=np.float64)
-    boot = {"n_boot": n_boot, "level": level, "seed": seed}
-    out: dict[str, object] = {"level": level, "n_boot": n_boot}
+    ev = _Evaluation.of(runs, samples, truth, {"n_boot": n_boot, "level": level, "seed": seed})
+    return {
+        "level": level,
+        "n_boot": n_boot,
+        **_run_metrics(ev),
+        **_sample_metrics(ev),
+        **_event_metrics(ev),
+        **_attribution_metrics(ev),
+        "calibration": _calibration_metrics(ev, nominal_run_rate, nominal_sample_rate),
+    }
 
-    samples = samples[samples["run_id"].isin(ids)]
-    run_idx = samples["run_id"].map(index).to_numpy(dtype=np.int64)
-    t = samples["t"].to_numpy(dtype=np.float64)
-    label = samples["label"].to_numpy()
-    score = samples["score"].to_numpy(dtype=np.float64)
-    y = np.zeros(len(samples), dtype=bool)
-    for r in ids:
-        if truth[r].intervals_s:
-            m = run_idx == index[r]
-            y[m] = in_intervals(t[m], truth[r].intervals_s)
-    pred = label == "anomalous"
-    known = label != "unknown"
-    n_runs = len(ids)
 
-    # Run level. The AUC ranks runs by their statistic; runs without one cannot be ranked.
-    ok = np.isfinite(stat)
+@dataclass(frozen=True)
+class _Evaluation:
+    """The runs with truth (R of them) and their samples (N), as aligned arrays.
+
+    Runs: is_anom (truth), flagged (verdict anomalous), stat (run statistic), tops (top
+    channels), truth. Samples: run (index into the runs), t (s), score, y (inside a truth
+    interval), pred (labelled anomalous), known (not labelled unknown).
+    """
+
+    ids: list[str]
+    truth: list[RunTruth]
+    is_anom: np.ndarray  # (R,) bool
+    flagged: np.ndarray  # (R,) bool
+    stat: np.ndarray  # (R,) float
+    tops: list[object]  # (R,) top channels per run, or None
+    run: np.ndarray  # (N,) int in [0, R)
+    t: np.ndarray  # (N,) float, s
+    score: np.ndarray  # (N,) float
+    y: np.ndarray  # (N,) bool
+    pred: np.ndarray  # (N,) bool
+    known: np.ndarray  # (N,) bool
+    boot: Mapping[str, float]
+
+    @classmethod
+    def of(
+        cls,
+        runs: pd.DataFrame,
+        samples: pd.DataFrame,
+        truth: Mapping[str, RunTruth],
+        boot: Mapping[str, float],
+    ) -> _Evaluation:
+        ids = runs["run_id"].tolist()
+        index = {r: i for i, r in enumerate(ids)}
+        samples = samples[samples["run_id"].isin(ids)]
+        run_idx = samples["run_id"].map(index).to_numpy(dtype=np.int64)
+        t = samples["t"].to_numpy(dtype=np.float64)
+        label = samples["label"].to_numpy()
+        y = np.zeros(len(samples), dtype=bool)
+        for r in ids:
+            if truth[r].intervals_s:
+                m = run_idx == index[r]
+                y[m] = in_intervals(t[m], truth[r].intervals_s)
+        return cls(
+            ids=ids,
+            truth=[truth[r] for r in ids],
+            is_anom=np.array([truth[r].anomalous for r in ids]),
+            flagged=(runs["verdict"] == ANOMALOUS).to_numpy(),
+            stat=runs["statistic"].to_numpy(dtype=np.float64),
+            tops=runs["top_channels"].tolist(),
+            run=run_idx,
+            t=t,
+            score=samples["score"].to_numpy(dtype=np.float64),
+            y=y,
+            pred=label == ANOMALOUS,
+            known=label != UNKNOWN,
+            boot=boot,
+        )
+
+    @property
+    def n_runs(self) -> int:
+        return len(self.ids)
+
+    @property
+    def normal(self) -> np.ndarray:
+        """(R,) bool: the runs whose truth is normal."""
+        return ~self.is_anom
+
+    def metric(
+        self, stat: Callable[[np.ndarray], float], n: int, **extra: object
+    ) -> dict[str, object]:
+        """`stat` (run multiplicities -> value) with its bootstrap interval, as a metric dict."""
+        return _metric(*_boot3(stat, self.n_runs, self.boot), n=n, **extra)
+
+    def per_run(self, weights: np.ndarray) -> np.ndarray:
+        """(R,) sums of the per-sample `weights` (N,) over each run's samples."""
+        return np.bincount(self.run, weights=weights, minlength=self.n_runs)
+
+
+def _run_metrics(ev: _Evaluation) -> dict[str, object]:
+    """Run level: the statistic's ROC AUC, detections, false alarms (share and per hour)."""
+    # The AUC ranks runs by their statistic; runs without one cannot be ranked.
+    ok = np.isfinite(ev.stat)
 
     def run_auc(counts: np.ndarray) -> float:
         c = counts[ok]
-        return roc_auc(stat[ok], is_anom[ok], c) if c.sum() > 0 else float("nan")
+        return roc_auc(ev.stat[ok], ev.is_anom[ok], c) if c.sum() > 0 else float("nan")
 
-    out["run_roc_auc"] = _metric(*_boot3(run_auc, n_runs, boot), n=int(ok.sum()))
-    out["detection_rate"] = _metric(
-        *_boot3(_ratio(flagged & is_anom, is_anom.astype(float)), n_runs, boot),
-        n=int(is_anom.sum()),
-    )
-    normal = ~is_anom
+    normal = ev.normal
+    false_alarm = ev.flagged & normal
     duration = np.array(
-        [np.ptp(t[run_idx == index[r]]) if np.any(run_idx == index[r]) else 0.0 for r in ids]
+        [np.ptp(ev.t[ev.run == i]) if np.any(ev.run == i) else 0.0 for i in range(ev.n_runs)]
     )
-    hours = float(duration[normal].sum() / 3600.0)
-    out["false_alarm_rate"] = _metric(
-        *_boot3(_ratio(flagged & normal, normal.astype(float)), n_runs, boot),
-        n=int(normal.sum()),
-        alarms=int((flagged & normal).sum()),
-    )
-    out["false_alarms_per_hour"] = _metric(
-        *_boot3(_ratio(flagged & normal, np.where(normal, duration / 3600.0, 0.0)), n_runs, boot),
-        n=int(normal.sum()),
-        hours=hours,
-    )
+    return {
+        "run_roc_auc": ev.metric(run_auc, n=int(ok.sum())),
+        "detection_rate": ev.metric(
+            _ratio(ev.flagged & ev.is_anom, ev.is_anom.astype(float)), n=int(ev.is_anom.sum())
+        ),
+        "false_alarm_rate": ev.metric(
+            _ratio(false_alarm, normal.astype(float)),
+            n=int(normal.sum()),
+            alarms=int(false_alarm.sum()),
+        ),
+        "false_alarms_per_hour": ev.metric(
+            _ratio(false_alarm, np.where(normal, duration / 3600.0, 0.0)),
+            n=int(normal.sum()),
+            hours=float(duration[normal].sum() / 3600.0),
+        ),
+    }
 
-    # Per sample, on every scored sample of every run with truth.
-    scored = np.isfinite(score)
-    if scored.any() and y[scored].any() and (~y[scored]).any():
-        ranked = RankedSamples(score[scored], y[scored], run_idx[scored])
-        out["sample_pr_auc"] = _metric(
-            *_boot3(ranked.average_precision, n_runs, boot), n=int(scored.sum())
-        )
-        out["sample_roc_auc"] = _metric(*_boot3(ranked.roc_auc, n_runs, boot), n=int(scored.sum()))
-    tp = np.bincount(run_idx, weights=(pred & y & known), minlength=n_runs)
-    fp = np.bincount(run_idx, weights=(pred & ~y & known), minlength=n_runs)
-    pos = np.bincount(run_idx, weights=(y & known), minlength=n_runs)
-    precision = _metric(*_boot3(_ratio(tp, tp + fp), n_runs, boot), n=int(known.sum()))
-    recall = _metric(*_boot3(_ratio(tp, pos), n_runs, boot), n=int(known.sum()))
+
+def _sample_metrics(ev: _Evaluation) -> dict[str, object]:
+    """Per sample: PR / ROC AUC of the score on every scored sample (when both classes occur),
+    unadjusted precision / recall / F1 of the labels on the known samples."""
+    out: dict[str, object] = {}
+    scored = np.isfinite(ev.score)
+    y = ev.y[scored]
+    if scored.any() and y.any() and (~y).any():
+        ranked = RankedSamples(ev.score[scored], y, ev.run[scored])
+        out["sample_pr_auc"] = ev.metric(ranked.average_precision, n=int(scored.sum()))
+        out["sample_roc_auc"] = ev.metric(ranked.roc_auc, n=int(scored.sum()))
+    known = ev.known
+    tp = ev.per_run(ev.pred & ev.y & known)
+    fp = ev.per_run(ev.pred & ~ev.y & known)
+    pos = ev.per_run(ev.y & known)
 
     def f1(counts: np.ndarray) -> float:
         return precision_recall_f1_counts(
             (counts * tp).sum(), (counts * fp).sum(), (counts * pos).sum()
         )
 
-    out["sample_precision"] = precision
-    out["sample_recall"] = recall
-    out["sample_f1"] = _metric(*_boot3(f1, n_runs, boot), n=int(known.sum()))
-    out["unknown_samples"] = {"value": int((~known).sum()), "of": len(samples)}
+    n_known = int(known.sum())
+    out["sample_precision"] = ev.metric(_ratio(tp, tp + fp), n=n_known)
+    out["sample_recall"] = ev.metric(_ratio(tp, pos), n=n_known)
+    out["sample_f1"] = ev.metric(f1, n=n_known)
+    out["unknown_samples"] = {"value": int((~known).sum()), "of": len(known)}
+    return out
 
-    # Events and time to detection, from the samples flagged inside the truth intervals.
-    detected = np.zeros(n_runs)
-    events = np.zeros(n_runs)
-    ttd = np.full(n_runs, np.nan)
-    for r in ids:
-        i = index[r]
-        m = run_idx == i
-        d, e = event_recall(t[m], pred[m], truth[r].intervals_s)
-        detected[i], events[i] = d, e
-        onset = truth[r].onset_s
-        if truth[r].anomalous and onset is not None and flagged[i]:
-            hits = t[m][pred[m] & (t[m] >= max(onset, 0.0))]
+
+def _event_metrics(ev: _Evaluation) -> dict[str, object]:
+    """Event recall and time to detection, from the samples flagged inside the truth intervals.
+
+    Time to detection: first flagged sample at or after the onset (clipped at 0 s), on the
+    detected faulty runs with a known onset.
+    """
+    detected = np.zeros(ev.n_runs)
+    events = np.zeros(ev.n_runs)
+    ttd = np.full(ev.n_runs, np.nan)
+    for i, tr in enumerate(ev.truth):
+        m = ev.run == i
+        t, pred = ev.t[m], ev.pred[m]
+        detected[i], events[i] = event_recall(t, pred, tr.intervals_s)
+        if tr.anomalous and tr.onset_s is not None and ev.flagged[i]:
+            onset = max(tr.onset_s, 0.0)
+            hits = t[pred & (t >= onset)]
             if hits.size:
-                ttd[i] = hits.min() - max(onset, 0.0)
-    out["event_recall"] = _metric(
-        *_boot3(_ratio(detected, events), n_runs, boot), n=int(events.sum())
-    )
+                ttd[i] = hits.min() - onset
+    out = {"event_recall": ev.metric(_ratio(detected, events), n=int(events.sum()))}
     for q, name in ((0.5, "time_to_detection_median_s"), (0.9, "time_to_detection_p90_s")):
-        out[name] = _metric(
-            *_boot3(_weighted_quantile(ttd, q), n_runs, boot), n=int(np.isfinite(ttd).sum())
-        )
+        out[name] = ev.metric(_weighted_quantile(ttd, q), n=int(np.isfinite(ttd).sum()))
+    return out
 
-    # Attribution, on detected runs whose faulty joint is known.
-    tops = runs["top_channels"].tolist()
+
+def _attribution_metrics(ev: _Evaluation) -> dict[str, object]:
+    """Top-1 / top-3 attribution, on detected runs whose faulty joint is known."""
+    out = {}
     for k in (1, 3):
-        hit = np.full(n_runs, np.nan)
-        for r in ids:
-            i = index[r]
-            if flagged[i] and truth[r].fault_joints:
-                ranking = [str(c) for c in (tops[i] if tops[i] is not None else [])]
-                hit[i] = max(top_k_accuracy([ranking], [j], k) for j in truth[r].fault_joints)
+        hit = np.full(ev.n_runs, np.nan)
+        for i, tr in enumerate(ev.truth):
+            if ev.flagged[i] and tr.fault_joints:
+                top = ev.tops[i]
+                ranking = [str(c) for c in (top if top is not None else [])]
+                hit[i] = max(top_k_accuracy([ranking], [j], k) for j in tr.fault_joints)
         has = np.isfinite(hit)
-        out[f"top{k}_attribution"] = _metric(
-            *_boot3(_ratio(np.nan_to_num(hit), has.astype(float)), n_runs, boot),
-            n=int(has.sum()),
+        out[f"top{k}_attribution"] = ev.metric(
+            _ratio(np.nan_to_num(hit), has.astype(float)), n=int(has.sum())
         )
+    return out
 
-    # Calibration on normal runs: observed exceedance against the nominal rates.
-    exceed = np.bincount(run_idx, weights=(pred & known), minlength=n_runs)
-    known_n = np.bincount(run_idx, weights=known, minlength=n_runs)
-    out["calibration"] = {
-        "sample_exceedance": _metric(
-            *_boot3(
-                _ratio(np.where(normal, exceed, 0.0), np.where(normal, known_n, 0.0)), n_runs, boot
-            ),
+
+def _calibration_metrics(
+    ev: _Evaluation, nominal_run_rate: float | None, nominal_sample_rate: float | None
+) -> dict[str, object]:
+    """Calibration on normal runs: observed exceedance against the nominal rates."""
+    normal = ev.normal
+    exceed = ev.per_run(ev.pred & ev.known)
+    known_n = ev.per_run(ev.known)
+    return {
+        "sample_exceedance": ev.metric(
+            _ratio(np.where(normal, exceed, 0.0), np.where(normal, known_n, 0.0)),
             n=int(known_n[normal].sum()),
             nominal=nominal_sample_rate,
         ),
-        "run_false_alarm": _metric(
-            *_boot3(_ratio(flagged & normal, normal.astype(float)), n_runs, boot),
+        "run_false_alarm": ev.metric(
+            _ratio(ev.flagged & normal, normal.astype(float)),
             n=int(normal.sum()),
             nominal=nominal_run_rate,
         ),
     }
-    return out
 
 
 def precision_recall_f1_counts(tp: float, fp: float, pos: float) -> float:
