@@ -1,9 +1,26 @@
-"""Reports: SCORES and the ground truth -> metrics, a summary, the terminal,
-Markdown and HTML, figures.
+"""Reports: SCORES and the ground truth -> metrics, a summary, the terminal, Markdown and HTML,
+figures.
+
+    scores.py            reading a SCORES folder for a report (Scores, read_scores)
+    truth.py             ground truth per run from the lake (truth_from_lake, RunTruth)
+    metrics.py           detection metrics as pure functions, `evaluate` for the report
+    summary.py           the summary dict (summarize), its JSON and its tables
+    detector_figures.py  which flagged runs to draw, and the detector's curves for them
+    figures.py           drawing the panels of one run (PNG bytes)
+    render.py            terminal, report.md, report.html; build_report, report_from_paths
+    values.py            loose numbers as finite floats or None
+
+Every name `trajcheck.eval.report` had when it was one module is importable from here.
 """
 
 from __future__ import annotations
 
+from trajcheck.eval.report.detector_figures import (
+    FALL_CHANNELS,
+    DetectorFigures,
+    FigureSource,
+    flagged_figures,
+)
 from trajcheck.eval.report.figures import Panel, channel_unit, render_panels
 from trajcheck.eval.report.metrics import (
     Interval,
@@ -21,29 +38,38 @@ from trajcheck.eval.report.metrics import (
     top_k_accuracy,
 )
 from trajcheck.eval.report.render import (
-    REPORT_SCHEMA,
-    DetectorFigures,
-    FigureSource,
+    NOTES,
     Report,
     ReportError,
-    Scores,
     build_report,
-    flagged_figures,
+    print_summary,
+    report_from_paths,
+    write_report,
+)
+from trajcheck.eval.report.scores import RUN_COLUMNS, SAMPLE_COLUMNS, VERDICTS, Scores, read_scores
+from trajcheck.eval.report.summary import (
+    METRIC_HEADERS,
+    METRIC_ROWS,
+    REPORT_SCHEMA,
+    RUN_HEADERS,
     metric_table,
     nominal_rates,
-    print_summary,
-    read_scores,
-    report_from_paths,
     run_table,
     summarize,
     summary_json,
-    truth_from_lake,
-    truth_from_runs_table,
-    write_report,
 )
+from trajcheck.eval.report.truth import truth_from_lake, truth_from_runs_table
 
 __all__ = [
+    "FALL_CHANNELS",
+    "METRIC_HEADERS",
+    "METRIC_ROWS",
+    "NOTES",
     "REPORT_SCHEMA",
+    "RUN_COLUMNS",
+    "RUN_HEADERS",
+    "SAMPLE_COLUMNS",
+    "VERDICTS",
     "DetectorFigures",
     "FigureSource",
     "Interval",

@@ -13,13 +13,15 @@ import pandas as pd
 import pytest
 from rich.console import Console
 
-from trajcheck.eval.report.figures import Panel, channel_unit, render_panels
-from trajcheck.eval.report.metrics import RunTruth
-from trajcheck.eval.report.render import (
+from trajcheck.eval.report import (
+    Panel,
     ReportError,
+    RunTruth,
     build_report,
+    channel_unit,
     print_summary,
     read_scores,
+    render_panels,
     summarize,
     summary_json,
     truth_from_runs_table,
