@@ -7,7 +7,8 @@ figures.
     summary.py           the summary dict (summarize), its JSON and its tables
     detector_figures.py  which flagged runs to draw, and the detector's curves for them
     figures.py           drawing the panels of one run (PNG bytes)
-    render.py            terminal, report.md, report.html; build_report, report_from_paths
+    pages.py             the summary as the terminal table, report.md and report.html text
+    render.py            the report folder: write_report, build_report, report_from_paths
     values.py            loose numbers as finite floats or None
 
 Every name `trajcheck.eval.report` had when it was one module is importable from here.
@@ -37,12 +38,17 @@ from trajcheck.eval.report.metrics import (
     summary_quantiles,
     top_k_accuracy,
 )
-from trajcheck.eval.report.render import (
+from trajcheck.eval.report.pages import (
     NOTES,
+    html_page,
+    markdown_page,
+    markdown_table,
+    print_summary,
+)
+from trajcheck.eval.report.render import (
     Report,
     ReportError,
     build_report,
-    print_summary,
     report_from_paths,
     write_report,
 )
@@ -86,7 +92,10 @@ __all__ = [
     "evaluate",
     "event_recall",
     "flagged_figures",
+    "html_page",
     "in_intervals",
+    "markdown_page",
+    "markdown_table",
     "metric_table",
     "nominal_rates",
     "precision_recall_f1",

@@ -1,0 +1,175 @@
+"""The summary as pages: the terminal table (rich), report.md and a self-contained report.html.
+
+Each is a rendering of the one summary dict (`trajcheck.eval.report.summary.summarize`) and
+its tables, so the terminal, `--json` and the files never disagree. Figures are
+(file name, caption, PNG bytes) triples (`flagged_figures`).
+"""
+
+from __future__ import annotations
+
+import base64
+import html
+import re
+from collections.abc import Mapping, Sequence
+from typing import TYPE_CHECKING, Any
+
+from trajcheck.core.jsonio import to_json
+from trajcheck.eval.report.summary import METRIC_HEADERS, RUN_HEADERS, metric_table, run_table
+
+if TYPE_CHECKING:
+    from rich.console import Console
+
+__all__ = ["NOTES", "html_page", "markdown_page", "markdown_table", "print_summary"]
+
+
+def print_summary(summary: Mapping[str, Any], console: Console | None = None) -> None:
+    """The terminal table (rich): runs per scenario, then the metrics where truth exists."""
+    from rich.console import Console
+    from rich.table import Table
+
+    console = console or Console()
+    table = Table(
+        title=f"trajcheck report: {summary['n_anomalous']} of {summary['n_runs']} runs anomalous"
+    )
+    for h in RUN_HEADERS:
+        table.add_column(h, overflow="fold")
+    style = {"anomalous": "bold red", "normal": "green", "unknown": "yellow"}
+    previous = None
+    for row in run_table(summary):
+        if previous is not None and row[0] != previous:
+            table.add_section()
+        previous = row[0]
+        table.add_row(*row[:2], f"[{style[row[2]]}]{row[2]}[/]", *row[3:])
+    console.print(table)
+    rows = metric_table(summary)
+    if rows:
+        mt = Table(title="Metrics against ground truth (training runs excluded)")
+        for h in METRIC_HEADERS:
+            mt.add_column(h, overflow="fold")
+        for row in rows:
+            mt.add_row(*row)
+        console.print(mt)
+    else:
+        console.print("No ground truth for these runs: metrics not computed.")
+
+
+def _intro(summary: Mapping[str, Any]) -> list[str]:
+    """The opening lines: how many runs are anomalous, what was read, the count per scenario."""
+    lines = [
+        f"{summary['n_anomalous']} of {summary['n_runs']} runs anomalous.",
+        f"Scores: `{summary['scores']}`"
+        + (f"; lake: `{summary['lake']}`" if summary["lake"] else "")
+        + (f"; model: `{summary['model']}`" if summary["model"] else "")
+        + ".",
+    ]
+    scen = ", ".join(
+        f"{s['scenario']}: {s['anomalous']}/{s['runs']} anomalous"
+        + (f" ({s['unknown']} unknown)" if s["unknown"] else "")
+        for s in summary["scenarios"]
+    )
+    lines.append(f"Per scenario: {scen}.")
+    return lines
+
+
+NOTES = (
+    "Metrics use the runs with ground truth, training runs excluded. Intervals are percentile "
+    "bootstraps over runs (runs resampled with replacement). Per-sample precision, recall and "
+    "F1 are unadjusted: every sample counts once against the ground-truth anomalous intervals; "
+    "no point adjustment. Samples labelled unknown are left out of them. Time to detection is "
+    "the first flagged sample at or after the fault onset, on detected faulty runs. Attribution "
+    "counts detected runs whose faulty joint is known (a link fault counts as its parent joint). "
+    "A sample is anomalous when any of its joint tests is, so its nominal exceedance is up to "
+    "the number of joints times the per-test rate."
+)
+
+
+def markdown_table(headers: Sequence[str], rows: Sequence[Sequence[str]]) -> list[str]:
+    """A Markdown (GitHub) table as lines: header, rule, one line per row; `|` in a cell is
+    escaped."""
+
+    def cell(x: str) -> str:
+        return str(x).replace("|", "\\|")
+
+    return [
+        "| " + " | ".join(headers) + " |",
+        "|" + "---|" * len(headers),
+        *("| " + " | ".join(cell(c) for c in row) + " |" for row in rows),
+    ]
+
+
+def markdown_page(summary: Mapping[str, Any], figures: Sequence[tuple[str, str, bytes]]) -> str:
+    """report.md: intro, runs table, metrics table and notes, figures linked as figures/NAME."""
+    lines = ["# trajcheck report", "", *_intro(summary), "", "## Runs", ""]
+    lines += markdown_table(RUN_HEADERS, run_table(summary))
+    rows = metric_table(summary)
+    lines += ["", "## Metrics", ""]
+    if rows:
+        lines += [*markdown_table(METRIC_HEADERS, rows), "", NOTES]
+    else:
+        lines.append("No ground truth for these runs: metrics not computed.")
+    if figures:
+        lines += ["", "## Figures", ""]
+        for name, caption, _ in figures:
+            lines += [f"![{caption}](figures/{name})", "", caption, ""]
+    return "\n".join(lines) + "\n"
+
+
+_CSS = (
+    "body{font-family:system-ui,sans-serif;margin:2em;max-width:72em}"
+    "table{border-collapse:collapse;margin:1em 0;font-size:.9em}"
+    "td,th{border:1px solid #ccc;padding:.25em .6em;text-align:left}"
+    "th{background:#f3f3f3}.anomalous{color:#b00;font-weight:bold}.normal{color:#070}"
+    ".unknown{color:#a60}img{max-width:100%}figure{margin:1.5em 0}"
+)
+
+
+def _html_table(
+    headers: Sequence[str], rows: Sequence[Sequence[str]], verdict_col: int = -1
+) -> str:
+    """An HTML table; the cells of column `verdict_col` get their verdict as CSS class."""
+    head = "".join(f"<th>{html.escape(h)}</th>" for h in headers)
+    body = []
+    for row in rows:
+        cells = []
+        for i, c in enumerate(row):
+            cls = f' class="{html.escape(c)}"' if i == verdict_col else ""
+            cells.append(f"<td{cls}>{html.escape(str(c))}</td>")
+        body.append("<tr>" + "".join(cells) + "</tr>")
+    return f"<table><thead><tr>{head}</tr></thead><tbody>{''.join(body)}</tbody></table>"
+
+
+def _inline_code(text: str) -> str:
+    return re.sub(r"`([^`]*)`", r"<code>\1</code>", html.escape(text))
+
+
+def html_page(summary: Mapping[str, Any], figures: Sequence[tuple[str, str, bytes]]) -> str:
+    """report.html: the Markdown page's content, figures embedded as base64 PNG and the summary
+    as JSON in a `<script id="summary">`; no external reference, readable offline."""
+    parts = [
+        '<!DOCTYPE html><html lang="en"><head><meta charset="utf-8">',
+        f"<title>trajcheck report</title><style>{_CSS}</style></head><body>",
+        "<h1>trajcheck report</h1>",
+        *(f"<p>{_inline_code(line)}</p>" for line in _intro(summary)),
+        "<h2>Runs</h2>",
+        _html_table(RUN_HEADERS, run_table(summary), verdict_col=2),
+        "<h2>Metrics</h2>",
+    ]
+    rows = metric_table(summary)
+    if rows:
+        parts += [_html_table(METRIC_HEADERS, rows), f"<p>{html.escape(NOTES)}</p>"]
+    else:
+        parts.append("<p>No ground truth for these runs: metrics not computed.</p>")
+    if figures:
+        parts.append("<h2>Figures</h2>")
+        for _, caption, png in figures:
+            data = base64.b64encode(png).decode("ascii")
+            parts.append(
+                f'<figure><img alt="{html.escape(caption)}" src="data:image/png;base64,{data}">'
+                f"<figcaption>{html.escape(caption)}</figcaption></figure>"
+            )
+    parts.append(
+        '<script type="application/json" id="summary">'
+        + html.escape(to_json(summary))
+        + "</script></body></html>"
+    )
+    return "\n".join(parts) + "\n"
