@@ -9,9 +9,11 @@ The libraries are the optional extra `trajcheck[baselines]`.
 from __future__ import annotations
 
 from trajcheck.eval.baselines.calibrated import (
+    CALIBRATION_PARAMS,
     BaselineDataError,
     CalibratedBaseline,
     RunArrays,
+    calibration_defaults,
     run_arrays,
 )
 from trajcheck.eval.baselines.methods import (
@@ -22,10 +24,12 @@ from trajcheck.eval.baselines.methods import (
     Method,
     WindowLOF,
     make_method,
+    require_module,
 )
 from trajcheck.eval.baselines.resample import grid_of, resample, to_samples
 
 __all__ = [
+    "CALIBRATION_PARAMS",
     "METHODS",
     "BaselineDataError",
     "BaselineDependencyError",
@@ -35,8 +39,10 @@ __all__ = [
     "Method",
     "RunArrays",
     "WindowLOF",
+    "calibration_defaults",
     "grid_of",
     "make_method",
+    "require_module",
     "resample",
     "run_arrays",
     "to_samples",

@@ -1,19 +1,34 @@
-"""A baseline method behind trajcheck's own decision rule, scored in the SCORES layout.
+"""A baseline method behind trajcheck's run decision, scored in the SCORES layout.
 
-So that a comparison measures the detectors and not their thresholds, every baseline gets what
-trajcheck's `Detector` does (eval/detector.py, eval/calibration.py):
-- channels standardised by the pooled training mean and sd;
-- the per-sample threshold at the same tail probability `sample_alpha`, here the empirical
-  (1 - sample_alpha) quantile of leave-one-run-out scores of the training samples (the
-  baselines have no distribution theory to give a predictive quantile);
-- the same run statistic (max windowed mean of capped scores, 1 = the sample threshold) and
-  the same run threshold from leave-one-run-out statistics at the same false-alarm rate.
+So that a comparison measures the detectors more than their thresholds, every baseline gets
+what trajcheck's `Detector` uses, through the detector's own code (`eval/detect/calibration.py`,
+docs/method.md §6): the calibration parameters and their defaults (`CALIBRATION_PARAMS`, read
+from `Detector`'s signature), the same minimum number of training runs (`MIN_TRAINING_RUNS`),
+channels standardised by the pooled training mean and sd, the windowed run statistic
+(`run_statistic`: max over time of the mean capped score over `smooth_s`, 1 = the sample
+threshold), a run threshold from leave-one-run-out statistics (`threshold_from_loo`, with
+`loo_margin`), the first alarm (`first_alarm`) and the verdict and label vocabulary.
+
+How it differs from the detector, exactly:
+- sample scores: one score per sample (the method's overall score), not one per joint group,
+  so the run statistic has no max over groups; the per-sample threshold is the empirical
+  (1 - sample_alpha) quantile of the pooled leave-one-run-out training scores (the baselines
+  have no distribution theory for a predictive quantile);
+- run statistics: only the windowed statistic, not the whole-run mean as well; so the whole
+  `false_alarm_rate` goes to that one statistic, where the detector gives half to each of its
+  two (Bonferroni). The run-level rate aimed at is the same;
+- scale: `statistic` and `threshold` in the runs frame are the windowed statistic and its
+  threshold (the detector reports its statistics over their thresholds, threshold 1);
+- first alarm: only from the windowed statistic (the detector has a rule for runs flagged by
+  the whole-run mean alone); the leave-one-run-out fits refit only the method, on the full
+  fit's standardisation.
 Runs are resampled to a uniform grid for the method and its scores read back at every raw
 timestamp, so every method is judged on the same samples.
 """
 
 from __future__ import annotations
 
+import inspect
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -24,9 +39,28 @@ import pandas as pd
 from trajcheck.eval.baselines.methods import Method, make_method
 from trajcheck.eval.baselines.resample import grid_of, resample, to_samples
 from trajcheck.eval.detect.calibration import first_alarm, run_statistic, threshold_from_loo
-from trajcheck.eval.errors import BaselineDataError
+from trajcheck.eval.detect.estimator import MIN_TRAINING_RUNS, Detector
+from trajcheck.eval.detect.labels import ANOMALOUS, NORMAL, UNKNOWN
+from trajcheck.eval.errors import BaselineDataError, NotFittedError
 
-__all__ = ["BaselineDataError", "CalibratedBaseline", "RunArrays", "run_arrays"]
+__all__ = [
+    "CALIBRATION_PARAMS",
+    "BaselineDataError",
+    "CalibratedBaseline",
+    "RunArrays",
+    "calibration_defaults",
+    "run_arrays",
+]
+
+#: The detector parameters a baseline takes over, so both decide runs by the same rule.
+CALIBRATION_PARAMS = (
+    "sample_alpha",
+    "false_alarm_rate",
+    "loo_margin",
+    "smooth_s",
+    "cap",
+    "min_known_fraction",
+)
 
 #: One run as (run_id, t (N,) seconds sorted, Y (N, C) raw channel values, NaN = missing).
 RunArrays = tuple[str, np.ndarray, np.ndarray]
@@ -61,13 +95,28 @@ class _Scored:
     per_channel: np.ndarray | None  # (N, C)
 
 
+def calibration_defaults() -> dict[str, float]:
+    """`Detector`'s defaults of the `CALIBRATION_PARAMS`: the one place they are set."""
+    params = inspect.signature(Detector).parameters
+    return {name: params[name].default for name in CALIBRATION_PARAMS}
+
+
 class CalibratedBaseline:
     """A baseline (`methods.METHODS`) with trajcheck's calibration; sklearn-like estimator.
 
     method: "stumpy-mp", "dtw-nn" or "pyod-lof"; params: its keyword parameters.
-    rate_hz: the uniform grid the method sees. sample_alpha, false_alarm_rate, smooth_s, cap,
-    min_known_fraction: as in `trajcheck.eval.detect.Detector` (pass the detector's values).
+    rate_hz: the uniform grid the method sees, Hz. calibration: any of `CALIBRATION_PARAMS`
+    (sample_alpha, false_alarm_rate, loo_margin, smooth_s in s, cap, min_known_fraction), as in
+    `trajcheck.eval.detect.Detector` and with its defaults (pass the detector's values).
     """
+
+    # Set from `calibration_defaults()` and the keyword arguments (see CALIBRATION_PARAMS).
+    sample_alpha: float
+    false_alarm_rate: float
+    loo_margin: float
+    smooth_s: float
+    cap: float
+    min_known_fraction: float
 
     def __init__(
         self,
@@ -75,20 +124,19 @@ class CalibratedBaseline:
         method: str,
         params: dict[str, Any] | None = None,
         rate_hz: float = 25.0,
-        sample_alpha: float = 0.01,
-        false_alarm_rate: float = 0.05,
-        smooth_s: float = 0.2,
-        cap: float = 10.0,
-        min_known_fraction: float = 0.5,
+        **calibration: float,
     ) -> None:
+        unknown = sorted(set(calibration) - set(CALIBRATION_PARAMS))
+        if unknown:
+            raise TypeError(
+                f"CalibratedBaseline got unknown parameter(s) {', '.join(unknown)}; "
+                f"calibration parameters are {', '.join(CALIBRATION_PARAMS)}"
+            )
         self.method = method
         self.params = params
         self.rate_hz = rate_hz
-        self.sample_alpha = sample_alpha
-        self.false_alarm_rate = false_alarm_rate
-        self.smooth_s = smooth_s
-        self.cap = cap
-        self.min_known_fraction = min_known_fraction
+        for name, value in (calibration_defaults() | calibration).items():
+            setattr(self, name, value)
 
     def _new(self) -> Method:
         return make_method(self.method, **(self.params or {}))
@@ -105,11 +153,11 @@ class CalibratedBaseline:
         )
 
     def fit(self, runs: Sequence[RunArrays], channels: Sequence[str]) -> CalibratedBaseline:
-        """Fit on normal training runs (at least 3, for leave-one-run-out calibration)."""
-        if len(runs) < 3:
+        """Fit on normal training runs: at least MIN_TRAINING_RUNS (6), as the detector."""
+        if len(runs) < MIN_TRAINING_RUNS:
             raise BaselineDataError(
-                f"a baseline needs at least 3 training runs for leave-one-run-out "
-                f"calibration, got {len(runs)}"
+                f"a baseline needs at least {MIN_TRAINING_RUNS} training runs for "
+                f"leave-one-run-out calibration (as the detector), got {len(runs)}"
             )
         pooled = np.concatenate([y for _, _, y in runs])
         self.channels_ = list(channels)
@@ -139,7 +187,9 @@ class CalibratedBaseline:
                 for (_, t, _), s in zip(runs, loo, strict=True)
             ]
         )
-        self.threshold_ = threshold_from_loo(self.loo_statistics_, self.false_alarm_rate)
+        self.threshold_ = threshold_from_loo(
+            self.loo_statistics_, self.false_alarm_rate, self.loo_margin
+        )
         self.method_ = self._new().fit(grids)
         return self
 
@@ -148,7 +198,7 @@ class CalibratedBaseline:
     ) -> tuple[pd.DataFrame, pd.DataFrame]:
         """(samples, runs) frames in the SCORES layout (run_id, t, score, label; verdict, ...)."""
         if not hasattr(self, "method_"):
-            raise BaselineDataError("this baseline is not fitted yet: call fit(runs, channels)")
+            raise NotFittedError("this baseline is not fitted yet: call fit(runs, channels)")
         parts, rows = [], []
         for run_id, t, y in runs:
             if y.shape[1] != len(self.channels_):
@@ -163,11 +213,11 @@ class CalibratedBaseline:
             anomalous = rs.value > self.threshold_
             known_fraction = float(known.mean()) if len(t) else 0.0
             verdict = (
-                "anomalous"
+                ANOMALOUS
                 if anomalous
-                else ("unknown" if known_fraction < self.min_known_fraction else "normal")
+                else (UNKNOWN if known_fraction < self.min_known_fraction else NORMAL)
             )
-            label = np.where(~known, "unknown", np.where(score > 1.0, "anomalous", "normal"))
+            label = np.where(~known, UNKNOWN, np.where(score > 1.0, ANOMALOUS, NORMAL))
             parts.append(pd.DataFrame({"run_id": run_id, "t": t, "score": score, "label": label}))
             rows.append(
                 {

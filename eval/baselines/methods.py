@@ -31,10 +31,12 @@ __all__ = [
     "Method",
     "WindowLOF",
     "make_method",
+    "require_module",
 ]
 
 
-def _require(module: str, package: str) -> Any:
+def require_module(module: str, package: str) -> Any:
+    """Import `module` (from the pip package `package`); BaselineDependencyError if missing."""
     try:
         return importlib.import_module(module)
     except ImportError as err:
@@ -84,7 +86,7 @@ class MatrixProfile:
         self.m = m
 
     def fit(self, runs: Sequence[np.ndarray]) -> MatrixProfile:
-        _require("stumpy", "stumpy")
+        require_module("stumpy", "stumpy")
         gap = np.full((self.m, runs[0].shape[1]), np.nan)
         # NaN gaps between runs: subsequences that straddle two runs are never matched.
         parts: list[np.ndarray] = []
@@ -94,7 +96,7 @@ class MatrixProfile:
         return self
 
     def score(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
-        stumpy = _require("stumpy", "stumpy")
+        stumpy = require_module("stumpy", "stumpy")
         X = np.asarray(X, dtype=np.float64)
         L, C = X.shape
         per = np.full((L, C), np.nan)
@@ -129,12 +131,12 @@ class DTWNearest:
         self.window = window
 
     def fit(self, runs: Sequence[np.ndarray]) -> DTWNearest:
-        _require("dtw", "dtw-python")
+        require_module("dtw", "dtw-python")
         self.references_ = [_fill(r) for r in runs]
         return self
 
     def score(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
-        dtw = _require("dtw", "dtw-python")
+        dtw = require_module("dtw", "dtw-python")
         X = _fill(X)
         best: tuple[float, np.ndarray] | None = None
         for Y in self.references_:
@@ -184,7 +186,7 @@ class WindowLOF:
         return w[:, :, :: self.step].reshape(w.shape[0], -1)
 
     def fit(self, runs: Sequence[np.ndarray]) -> WindowLOF:
-        lof = _require("pyod.models.lof", "pyod")
+        lof = require_module("pyod.models.lof", "pyod")
         windows = np.concatenate([self._windows(r) for r in runs if len(r) >= self.width])
         k = min(self.n_neighbors, len(windows) - 1)
         self.model_ = lof.LOF(n_neighbors=k, novelty=True).fit(windows)

@@ -7,17 +7,20 @@ import pandas as pd
 import pytest
 
 from trajcheck.eval.baselines import (
+    CALIBRATION_PARAMS,
     METHODS,
     BaselineDataError,
     BaselineDependencyError,
     CalibratedBaseline,
     grid_of,
     make_method,
+    require_module,
     resample,
     run_arrays,
     to_samples,
 )
-from trajcheck.eval.baselines.methods import _require
+from trajcheck.eval.detect import MIN_TRAINING_RUNS, Detector, threshold_from_loo
+from trajcheck.eval.errors import NotFittedError
 
 CHANNELS = ["a.position", "b.position", "b.effort"]
 
@@ -84,28 +87,52 @@ def test_each_method_flags_the_amplified_channel_and_passes_normal_runs(
     assert row["first_anomaly_s"] >= 1.5
     if name != "pyod-lof":  # LOF has no per-channel score: no attribution
         assert row["top_channels"][0] == "b.effort"
-    # The threshold is the leave-one-run-out rule: no training run, scored fairly, is flagged.
-    assert base.threshold_ >= base.loo_statistics_.max()
+    # The run threshold is the detector's rule on the leave-one-run-out statistics, at the
+    # whole false-alarm rate (one run statistic) and the detector's margin.
     assert base.loo_statistics_.shape == (6,)
+    assert base.threshold_ == threshold_from_loo(base.loo_statistics_, 0.05, 1.5)
+
+
+def test_calibration_is_the_detectors() -> None:
+    """Defaults come from `Detector`; a value given is used; a misspelt one is refused."""
+    base = CalibratedBaseline(method="pyod-lof", smooth_s=0.5)
+    detector = Detector().get_params()
+    for name in CALIBRATION_PARAMS:
+        want = 0.5 if name == "smooth_s" else detector[name]
+        assert getattr(base, name) == want, name
+    with pytest.raises(TypeError, match=r"unknown parameter.*false_alarm"):
+        CalibratedBaseline(method="pyod-lof", false_alarm=0.1)
+
+
+def test_leave_one_run_out_scores_each_run_without_it(rng: np.random.Generator) -> None:
+    """A training run scored by the full fit matches itself (DTW distance 0); its
+    leave-one-run-out statistic, from a fit without it, does not."""
+    pytest.importorskip("dtw")
+    train = run_arrays(pd.concat([_run(rng, f"n{i}") for i in range(6)]), CHANNELS)
+    base = CalibratedBaseline(method="dtw-nn").fit(train, CHANNELS)
+    _, runs = base.score(train[:2])
+    assert (runs["statistic"] == 0.0).all()
+    assert (base.loo_statistics_ > 0.0).all()
 
 
 def test_baseline_errors_say_what_is_wrong(rng: np.random.Generator) -> None:
-    runs = run_arrays(pd.concat([_run(rng, f"n{i}") for i in range(2)]), CHANNELS)
-    with pytest.raises(BaselineDataError, match="at least 3 training runs"):
+    few = MIN_TRAINING_RUNS - 1
+    runs = run_arrays(pd.concat([_run(rng, f"n{i}") for i in range(few)]), CHANNELS)
+    with pytest.raises(BaselineDataError, match=f"at least {MIN_TRAINING_RUNS} training runs"):
         CalibratedBaseline(method="pyod-lof").fit(runs, CHANNELS)
     with pytest.raises(BaselineDataError, match=r"run x lacks column\(s\) b.effort"):
         run_arrays(_run(rng, "x").drop(columns=["b.effort"]), CHANNELS)
-    with pytest.raises(BaselineDataError, match="not fitted yet"):
+    with pytest.raises(NotFittedError, match="not fitted yet"):
         CalibratedBaseline(method="pyod-lof").score(runs)
     with pytest.raises(ValueError, match="unknown baseline 'svm'"):
         make_method("svm")
     with pytest.raises(BaselineDependencyError, match=r"needs nopkg.*\[baselines\]"):
-        _require("trajcheck_no_such_module", "nopkg")
+        require_module("trajcheck_no_such_module", "nopkg")
 
 
 def test_channel_count_must_match_the_fit(rng: np.random.Generator) -> None:
     pytest.importorskip("pyod")
-    train = run_arrays(pd.concat([_run(rng, f"n{i}") for i in range(4)]), CHANNELS)
+    train = run_arrays(pd.concat([_run(rng, f"n{i}") for i in range(6)]), CHANNELS)
     base = CalibratedBaseline(method="pyod-lof").fit(train, CHANNELS)
     with pytest.raises(BaselineDataError, match="has 2 channels, the baseline was fitted on 3"):
         base.score(run_arrays(_run(rng, "x"), CHANNELS[:2]))
@@ -113,7 +140,7 @@ def test_channel_count_must_match_the_fit(rng: np.random.Generator) -> None:
 
 def test_baselines_are_deterministic(rng: np.random.Generator) -> None:
     pytest.importorskip("dtw")
-    frames = pd.concat([_run(rng, f"n{i}") for i in range(4)])
+    frames = pd.concat([_run(rng, f"n{i}") for i in range(6)])
     train = run_arrays(frames, CHANNELS)
     a = CalibratedBaseline(method="dtw-nn").fit(train, CHANNELS).score(train[:1])
     b = CalibratedBaseline(method="dtw-nn").fit(train, CHANNELS).score(train[:1])
