@@ -14,8 +14,9 @@ from trajcheck.eval.detect.calibration import (
     threshold_from_loo,
 )
 from trajcheck.eval.detect.curve import GridCurve, horner, piece, sample_curve
-from trajcheck.eval.detect.estimator import Detector, RunsLike
+from trajcheck.eval.detect.estimator import MIN_TRAINING_RUNS, Detector, RunsLike
 from trajcheck.eval.detect.groups import COM_GROUP, COM_VELOCITY_GROUP, channel_groups, is_channel
+from trajcheck.eval.detect.labels import ANOMALOUS, LABELS, NORMAL, UNKNOWN, VERDICTS
 from trajcheck.eval.detect.local_stats import (
     CellSums,
     LocalStats,
@@ -26,14 +27,19 @@ from trajcheck.eval.detect.local_stats import (
 )
 from trajcheck.eval.detect.model_file import FORMAT, FORMAT_VERSION, load, save, to_bytes
 from trajcheck.eval.detect.projection import GroupedCurve, group_curve, project
-from trajcheck.eval.detect.scoring import LABELS, RunScores, ScoringModel, score_frame, score_run
+from trajcheck.eval.detect.scoring import RunScores, ScoringModel, score_frame, score_run
 
 __all__ = [
+    "ANOMALOUS",
     "COM_GROUP",
     "COM_VELOCITY_GROUP",
     "FORMAT",
     "FORMAT_VERSION",
     "LABELS",
+    "MIN_TRAINING_RUNS",
+    "NORMAL",
+    "UNKNOWN",
+    "VERDICTS",
     "CellSums",
     "Detector",
     "GridCurve",

@@ -1,7 +1,7 @@
 """The run-level decision: a smoothed exceedance statistic and its calibrated threshold.
 
 Per-sample labels alone cannot decide a run: with ~10 training runs even well-calibrated
-per-sample quantiles flag almost every normal run somewhere (METHOD.md section 3). A run is
+per-sample quantiles flag almost every normal run somewhere (docs/method.md §6). A run is
 judged by two statistics of its capped sample scores (1 = the sample threshold), each per joint
 group, max over groups: the maximum over time of a short windowed mean (sudden events: a trip,
 a fall; brief spikes are averaged away) and the whole-run mean (faults present all along, too

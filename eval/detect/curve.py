@@ -1,10 +1,10 @@
 """The model curve as the detector stores it: cubic Hermite pieces on a uniform time grid.
 
-A fitted order-2 smoothing spline is piecewise cubic (METHOD.md section 2), so sampling its value
-and slope on a fine uniform grid and joining the nodes with cubic Hermite pieces reproduces it to
-O(h^4 r'''') between its own knots. That makes `r, r', r''` closed-form and O(1) per point (the
-normal projection needs all three, METHOD.md section 4) and keeps the detector file independent of
-how the spline was fitted.
+A fitted order-2 smoothing spline is piecewise cubic (docs/method.md §2.5, §5.1), so sampling
+its value and slope on a fine uniform grid and joining the nodes with cubic Hermite pieces
+reproduces it to O(h^4 r'''') between its own knots. That makes `r, r', r''` closed-form and O(1)
+per point (the normal projection needs all three, docs/method.md §5.3) and keeps the detector
+file independent of how the spline was fitted.
 """
 
 from __future__ import annotations

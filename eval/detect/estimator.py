@@ -1,7 +1,7 @@
 """The detector: fit a behaviour's model from normal runs, score runs against it.
 
 `Detector` is an sklearn-like estimator (keyword-only parameters, `fit` returns self, learned
-state ends in `_`). Fitting (paper section III, METHOD.md sections 2-3):
+state ends in `_`). Fitting (paper section III, docs/method.md §2, §4-6):
 
 1. fit the model curve of every channel to all runs at once with registration
    (`trajcheck.model.fit_runs`: per-channel rho, run offsets);
@@ -12,8 +12,9 @@ state ends in `_`). Fitting (paper section III, METHOD.md sections 2-3):
    model and the residual distribution of the other runs, and set the threshold at the stated
    false-alarm rate (`calibration.threshold_from_loo`).
 
-The maths lives in pure modules (`curve`, `projection`, `local_stats`, `calibration`,
-`registration`); scoring is `scoring.score_frame`; files are `detector_io`.
+The maths lives in pure modules of `trajcheck.eval.detect` (`curve`, `projection`,
+`local_stats`, `calibration`, `alignment`); scoring is `scoring.score_frame`; model files are
+`model_file`.
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ from __future__ import annotations
 import hashlib
 import math
 from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -29,6 +31,7 @@ import pandas as pd
 import torch
 
 from trajcheck.eval.detect.alignment import register_offset
+from trajcheck.eval.detect.calibration import threshold_from_loo
 from trajcheck.eval.detect.curve import GridCurve, sample_curve
 from trajcheck.eval.detect.groups import channel_groups, is_channel
 from trajcheck.eval.detect.local_stats import (
@@ -43,7 +46,7 @@ from trajcheck.eval.detect.scoring import ScoringModel, score_frame, score_run
 from trajcheck.eval.errors import NotFittedError, TrainingDataError
 from trajcheck.model.threads import compute_threads
 
-__all__ = ["Detector", "RunsLike"]
+__all__ = ["MIN_TRAINING_RUNS", "Detector", "RunsLike"]
 
 #: Runs as a DataFrame with a `run_id` column, or (run_id, DataFrame) pairs (`Lake.iter_runs`).
 RunsLike = pd.DataFrame | Iterable[tuple[str, pd.DataFrame]]
@@ -209,40 +212,52 @@ class Detector:
         """Fit the model, the residual distribution and the run threshold on normal runs.
 
         runs: a DataFrame in the lake's layout with `run_id`, `t` (seconds) and channel
-          columns, or (run_id, DataFrame) pairs. At least 3 runs.
+          columns, or (run_id, DataFrame) pairs. At least MIN_TRAINING_RUNS (6) runs.
         channels: channels to model (default: every `<joint>.position|velocity|effort` and
           `com.*` column with data). robot, behavior, lake_schema_version, source: recorded in
           the model file and checked when scoring.
+        Raises TrainingDataError where the runs cannot make a model.
         """
         frames = _as_runs(runs)
-        if len(frames) < MIN_TRAINING_RUNS:
-            raise TrainingDataError(
-                f"fit needs at least {MIN_TRAINING_RUNS} runs (leave-one-run-out calibration "
-                f"with 3 channels per joint), got {len(frames)}"
-            )
+        _check_run_count(len(frames))
         chosen = _choose_channels(frames, channels)
-        run_ids = [rid for rid, _ in frames]
         data = [_run_arrays(rid, df, chosen) for rid, df in frames]
-        pooled = np.concatenate([y for _, y in data])
-        mean = np.nanmean(pooled, axis=0)
-        sd = np.nanstd(pooled, axis=0)
-        # A constant channel (a joint that never moves) keeps raw units: nothing to scale.
-        scale = np.where(sd > 1e-9 * np.maximum(1.0, np.abs(mean)), sd, 1.0)
-        groups = channel_groups(chosen)
-        order = [c for _, members in groups for c in members]
-        index = {c: i for i, c in enumerate(order)}
-        perm = [chosen.index(c) for c in order]
-        data = [(t, y[:, perm]) for t, y in data]
-        mean, scale = mean[perm], scale[perm]
-        d = max(len(m) for _, m in groups)
-        columns = torch.zeros(len(groups), d, dtype=torch.long)
-        mask = torch.zeros(len(groups), d, dtype=torch.bool)
-        for g, (_, members) in enumerate(groups):
-            for k, ch in enumerate(members):
-                columns[g, k], mask[g, k] = index[ch], True
+        mean, scale = _standardisation(data)
+        layout = _group_layout(chosen)
+        data = [(t, y[:, layout.perm]) for t, y in data]
+        self._record_inputs(
+            layout,
+            [rid for rid, _ in frames],
+            robot=robot,
+            behavior=behavior,
+            lake_schema_version=lake_schema_version,
+            source=source,
+        )
+        mean_t = torch.as_tensor(mean[layout.perm], dtype=torch.float64)
+        scale_t = torch.as_tensor(scale[layout.perm], dtype=torch.float64)
+        model_t = self._fit_model_curve(data, mean_t, scale_t)
+        sums, e_cat, w_cat = self._training_residuals(data, model_t)
+        self.floor_ = self._floor(e_cat, w_cat)
+        self.stats_ = self._local_stats(sums, None)
+        self._calibrate(data, sums, layout.d)
+        self.rebuild()
+        return self
 
-        self.channels_ = order
-        self.groups_ = [g for g, _ in groups]
+    def _record_inputs(
+        self,
+        layout: _GroupLayout,
+        run_ids: list[str],
+        *,
+        robot: str | None,
+        behavior: str | None,
+        lake_schema_version: int | None,
+        source: str | None,
+    ) -> None:
+        """Fit step 1: record what the model is fitted on (channels in group order, groups, runs,
+        provenance) and the least contributing runs `min_runs_`."""
+        self.channels_ = layout.order
+        self.groups_ = layout.names
+        self.columns_, self.mask_ = layout.columns, layout.mask
         self.run_ids_ = run_ids
         self.robot_ = robot
         self.behavior_ = behavior
@@ -250,13 +265,24 @@ class Detector:
         self.fitted_on_ = {"source": source, "n_runs": len(run_ids)}
         self.n_runs_ = len(run_ids)
         self.min_runs_ = (
-            max(d + 2, math.ceil(self.n_runs_ / 2))
+            max(layout.d + 2, math.ceil(self.n_runs_ / 2))
             if self.min_runs == "auto"
             else int(self.min_runs)
         )
-        mean_t = torch.as_tensor(mean, dtype=torch.float64)
-        scale_t = torch.as_tensor(scale, dtype=torch.float64)
 
+    def _fit_model_curve(
+        self,
+        data: list[tuple[np.ndarray, np.ndarray]],
+        mean: torch.Tensor,
+        scale: torch.Tensor,
+    ) -> list[np.ndarray]:
+        """Fit step 2: the multi-run spline fit with registration, stored as a grid curve in
+        standardised units, and the projection scale c (docs/method.md §4, §5.1, §5.3).
+
+        data: per run (t (N,) seconds, y (N, C) raw values in group order); mean, scale: (C,).
+        Sets rho_, offsets_, scales_, support_, curve_, c_, mean_, scale_. Returns each run's
+        registered model time (N,) seconds.
+        """
         res = self._fit_curve(data)
         rho_ = getattr(res.spline, "rho_", None)
         self.rho_ = None if rho_ is None else torch.as_tensor(rho_, dtype=torch.float64).cpu()
@@ -265,19 +291,29 @@ class Detector:
         model_t = [scales[r] * t + offsets[r] for r, (t, _) in enumerate(data)]
         lo = float(min(m.min() for m in model_t))
         hi = float(max(m.max() for m in model_t))
-        curve = sample_curve(res.spline, lo, hi, self.curve_dt, mean=mean_t, scale=scale_t)
-        c = self._projection_scale(curve, columns, mask, model_t, data, mean_t, scale_t)
+        curve = sample_curve(res.spline, lo, hi, self.curve_dt, mean=mean, scale=scale)
+        self.c_ = self._projection_scale(
+            curve, self.columns_, self.mask_, model_t, data, mean, scale
+        )
         self.offsets_ = offsets
         self.scales_ = scales
         self.support_ = (lo, hi)
         self.curve_ = curve
-        self.c_ = c
-        self.columns_, self.mask_ = columns, mask
-        self.mean_, self.scale_ = mean_t, scale_t
+        self.mean_, self.scale_ = mean, scale
+        return model_t
 
-        # Residuals of every training run about the full model, binned per run.
+    def _training_residuals(
+        self, data: list[tuple[np.ndarray, np.ndarray]], model_t: list[np.ndarray]
+    ) -> tuple[CellSums, torch.Tensor, torch.Tensor]:
+        """Fit step 3: every training sample projected onto the full model, its residual binned
+        per run and cell (docs/method.md §5.4).
+
+        Returns (cell sums, residuals e (N_all, G, d) standardised, sample weights (N_all,) =
+        each run's median sample spacing in seconds).
+        """
+        lo, hi = self.support_
         n_cells = max(round((hi - lo) / self.stats_dt) + 1, 2)
-        base = self._scoring_model(curve, None)
+        base = self._scoring_model(self.curve_, None)
         s_all, e_all, run_all, w_all = [], [], [], []
         for r, ((t, y), tm) in enumerate(zip(data, model_t, strict=True)):
             s, e = self._project(base, torch.as_tensor(tm), torch.as_tensor(y))
@@ -297,27 +333,31 @@ class Detector:
             h=self.stats_dt,
             n_cells=n_cells,
         )
-        self.floor_ = self._floor(e_cat, w_cat)
-        self.stats_ = self._local_stats(sums, None)
+        return sums, e_cat, w_cat
+
+    def _calibrate(self, data: list[tuple[np.ndarray, np.ndarray]], sums: CellSums, d: int) -> None:
+        """Fit step 4: the predictive quantile table and the run thresholds from leave-one-run-out
+        statistics (docs/method.md §5.5, §6). d: the largest group's size.
+
+        Sets quantile_ (n_runs + 1, d + 1), loo_statistics_ (R, 2), thresholds_ (2,): the
+        window and whole-run statistics, each at half the false-alarm rate (Bonferroni), and
+        threshold_ = 1.0 (run statistics are reported over their thresholds).
+        """
         self.quantile_ = torch.as_tensor(
             hotelling_quantile(
                 np.arange(self.n_runs_ + 1)[:, None], np.arange(d + 1)[None, :], self.sample_alpha
             )
         )
-        self.loo_statistics_ = self._leave_one_out(data, offsets, scales, sums)
-        from trajcheck.eval.detect.calibration import threshold_from_loo
-
-        # Two statistics, each at half the false-alarm rate (Bonferroni).
+        self.loo_statistics_ = self._leave_one_out(data, self.offsets_, self.scales_, sums)
         self.thresholds_ = np.array(
             [
-                threshold_from_loo(self.loo_statistics_[:, k], self.false_alarm_rate / 2,
-                                   self.loo_margin)
+                threshold_from_loo(
+                    self.loo_statistics_[:, k], self.false_alarm_rate / 2, self.loo_margin
+                )
                 for k in range(2)
             ]
-        )  # fmt: skip
-        self.threshold_ = 1.0  # run statistics are reported over their thresholds
-        self._finish()
-        return self
+        )
+        self.threshold_ = 1.0
 
     def _projection_scale(
         self,
@@ -452,14 +492,20 @@ class Detector:
         )
         return model.to(dev)
 
-    def _finish(self) -> None:
-        """Build the scoring model and the content hash after fit or load."""
+    def rebuild(self) -> None:
+        """Build the scoring model and the content hash `hash_` from the fitted state.
+
+        Called by `fit` and by `model_file.load`, and by whoever changes the recorded state
+        after a fit (e.g. `engines.local.fit_lake` records the lake selection in `fitted_on_`),
+        so that the hash covers what the model file will hold.
+        """
         self.scoring_model_ = self._scoring_model(self.curve_, self.stats_)
         from trajcheck.eval.detect.model_file import to_bytes
 
         self.hash_ = hashlib.sha256(to_bytes(self)).hexdigest()
 
-    def _check_fitted(self) -> Detector:
+    def check_fitted(self) -> Detector:
+        """This detector, or NotFittedError where it was neither fitted nor loaded."""
         if not hasattr(self, "scoring_model_"):
             raise NotFittedError(
                 "this Detector is not fitted yet: call fit(runs) or Detector.load(path) first"
@@ -476,7 +522,7 @@ class Detector:
         """Write the model file (safetensors tensors + JSON header) atomically; returns path."""
         from trajcheck.eval.detect.model_file import save
 
-        return save(self._check_fitted(), Path(path))
+        return save(self.check_fitted(), Path(path))
 
     @classmethod
     def load(cls, path: str | Path, *, device: str | torch.device | None = None) -> Detector:
@@ -490,7 +536,7 @@ class Detector:
 
         t: (N,) seconds, sorted; y: (N, C) raw values of `channels_` (NaN = missing).
         """
-        m = self._check_fitted().scoring_model_
+        m = self.check_fitted().scoring_model_
         tt = torch.as_tensor(np.asarray(t, dtype=np.float64), device=m.mean.device)
         z = torch.as_tensor(np.asarray(y, dtype=np.float64), device=m.mean.device) - m.mean
         z = z / m.scale
@@ -509,6 +555,64 @@ def _as_runs(runs: RunsLike) -> list[tuple[str, pd.DataFrame]]:
             raise TrainingDataError("the runs DataFrame has no run_id column")
         return [(str(k), g) for k, g in runs.groupby("run_id", sort=False, observed=True)]
     return [(str(k), g) for k, g in runs]
+
+
+def _check_run_count(n_runs: int) -> None:
+    """TrainingDataError unless there are MIN_TRAINING_RUNS runs."""
+    if n_runs < MIN_TRAINING_RUNS:
+        raise TrainingDataError(
+            f"fit needs at least {MIN_TRAINING_RUNS} runs (leave-one-run-out calibration "
+            f"with 3 channels per joint), got {n_runs}"
+        )
+
+
+def _standardisation(data: list[tuple[np.ndarray, np.ndarray]]) -> tuple[np.ndarray, np.ndarray]:
+    """(C,) mean and (C,) scale of each channel over every sample of every run (raw units).
+
+    A constant channel (a joint that never moves) keeps raw units (scale 1): nothing to scale.
+    """
+    pooled = np.concatenate([y for _, y in data])
+    mean = np.nanmean(pooled, axis=0)
+    sd = np.nanstd(pooled, axis=0)
+    return mean, np.where(sd > 1e-9 * np.maximum(1.0, np.abs(mean)), sd, 1.0)
+
+
+@dataclass(frozen=True)
+class _GroupLayout:
+    """The channels in group order (docs/method.md §5.2).
+
+    order: channel names, group by group; names: (G,) group names; perm: index into the chosen
+    channels of each channel in `order`; columns, mask: (G, d) index into `order` of each group
+    member, True where real; d: the largest group's size.
+    """
+
+    order: list[str]
+    names: list[str]
+    perm: list[int]
+    columns: torch.Tensor
+    mask: torch.Tensor
+    d: int
+
+
+def _group_layout(chosen: list[str]) -> _GroupLayout:
+    """The group layout of the chosen channels (`groups.channel_groups`)."""
+    groups = channel_groups(chosen)
+    order = [c for _, members in groups for c in members]
+    index = {c: i for i, c in enumerate(order)}
+    d = max(len(m) for _, m in groups)
+    columns = torch.zeros(len(groups), d, dtype=torch.long)
+    mask = torch.zeros(len(groups), d, dtype=torch.bool)
+    for g, (_, members) in enumerate(groups):
+        for k, ch in enumerate(members):
+            columns[g, k], mask[g, k] = index[ch], True
+    return _GroupLayout(
+        order=order,
+        names=[g for g, _ in groups],
+        perm=[chosen.index(c) for c in order],
+        columns=columns,
+        mask=mask,
+        d=d,
+    )
 
 
 def _choose_channels(

@@ -1,7 +1,7 @@
 """Channel groups: the position, velocity and effort of one joint; the CoM; its velocity.
 
 A group is the unit of the normal projection and of the per-joint Mahalanobis score
-(METHOD.md section 3). Names follow the lake's columns: `<joint>.position|velocity|effort`,
+(docs/method.md §5.2). Names follow the lake's columns: `<joint>.position|velocity|effort`,
 `com.x|y|z`, `com.vx|vy|vz`.
 """
 

@@ -2,7 +2,7 @@
 
 One home for these words: the scorer writes them (eval/detect/scoring.py), the SCORES contract
 checks them (eval/engines/scores.py), the report counts them (eval/report/). The order is the
-order of the categorical dtype stored in SCORES (docs/method.md §6), so it must not change.
+order of the categorical dtype stored in SCORES (docs/method.md §5.6, §6.4), so it must not change.
 """
 
 from __future__ import annotations

@@ -1,17 +1,18 @@
-"""The local residual distribution around the model curve (METHOD.md section 3).
+"""The local residual distribution around the model curve (docs/method.md §5.4).
 
 Every training sample is projected once; its residual e = alpha - r(s) lands in a cell of a
 uniform grid of model time s. Per run, per cell and per group we keep sufficient statistics
 (weights, sums, pairwise sums of products, with pairwise presence so that missing channels are
 handled exactly); a window of +-bandwidth around a node is then a difference of cumulative sums
-(the "sorted prefix sums" of METHOD.md, on a grid so that scoring is one lookup per sample).
-Keeping them per run makes leave-one-run-out a subtraction and lets us count the runs that
+(the "sorted prefix sums" of docs/method.md §5.4, on a grid so that scoring is one lookup per
+sample). Keeping them per run makes leave-one-run-out a subtraction and lets us count the runs that
 actually contribute to each window.
 
 Degenerate covariances (all runs agree, joint limits, d >= runs) are guarded by shrinkage towards
 the diagonal and a variance floor per channel. The sample threshold is the predictive (Hotelling)
 quantile `(n+1)(n-1)d / (n(n-d)) F_{d,n-d}(1-beta)` with n the contributing runs (eq. 23 with
-the correction of METHOD.md: the plain chi-square is badly miscalibrated for ~10 runs).
+the correction of docs/method.md §5.5 and §3: the plain chi-square is badly miscalibrated for
+~10 runs).
 """
 
 from __future__ import annotations

@@ -10,8 +10,6 @@ records it to skip runs already scored by the same model.
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -20,6 +18,7 @@ import torch
 from safetensors import SafetensorError, safe_open
 from safetensors.torch import save as st_save
 
+from trajcheck.core.files import write_bytes_atomic
 from trajcheck.eval.detect.curve import GridCurve
 from trajcheck.eval.detect.local_stats import LocalStats
 from trajcheck.eval.errors import DetectorFileError
@@ -88,18 +87,8 @@ def to_bytes(det: Detector) -> bytes:
 
 
 def save(det: Detector, path: Path) -> Path:
-    """Write `det` to `path` atomically (temp file + rename); returns `path`."""
-    data = to_bytes(det)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
+    """Write `det` to `path` atomically (`core.files.write_bytes_atomic`); returns `path`."""
+    return write_bytes_atomic(path, to_bytes(det))
 
 
 def load(path: Path, *, device: str | torch.device | None = None) -> Detector:
@@ -174,5 +163,5 @@ def load(path: Path, *, device: str | torch.device | None = None) -> Detector:
             f"{path}: header lists {len(det.channels_)} channels but the tensors hold "
             f"{det.curve_.value.shape[1]}"
         )
-    det._finish()
+    det.rebuild()
     return det

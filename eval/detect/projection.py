@@ -1,4 +1,4 @@
-"""Normal projection of samples onto the model curve (eq. 20-21, made precise in METHOD.md 3).
+"""Normal projection of samples onto the model curve (eq. 20-21, docs/method.md §5.3).
 
 For a sample at model time t with standardised values alpha (one group of channels: the
 position, velocity and effort of a joint, or the CoM), find the model time s that minimises

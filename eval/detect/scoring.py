@@ -1,11 +1,11 @@
 """The engine-neutral scoring core: one batch of runs in the lake's layout -> scores.
 
-`score_frame(detector, df)` is pure with respect to I/O: the local engine (`local_engine`) and
-any distributed engine call it on batches of runs and only differ in how they read and write.
-Per sample (METHOD.md section 3): register the run, project each group onto the model curve,
-Mahalanobis distance of the residual to the local residual distribution (eq. 22), threshold by
-the predictive quantile (eq. 23 corrected), label. Per run: the calibrated statistic, verdict,
-first alarm and the channels that contribute most.
+`score_frame(detector, df)` is pure with respect to I/O: the local engine (`engines.local`) and
+the Ray engine (`engines.ray`) call it on batches of runs and only differ in how they read and
+write. Per sample (docs/method.md §5.5-5.7): register the run, project each group onto the model
+curve, Mahalanobis distance of the residual to the local residual distribution (eq. 22),
+threshold by the predictive quantile (eq. 23 corrected), label. Per run (docs/method.md §6): the
+calibrated statistic, verdict, first alarm and the channels that contribute most.
 """
 
 from __future__ import annotations
@@ -20,6 +20,7 @@ import torch
 from trajcheck.eval.detect.alignment import register_offset
 from trajcheck.eval.detect.calibration import first_alarm, run_mean_statistic, run_statistic
 from trajcheck.eval.detect.curve import GridCurve
+from trajcheck.eval.detect.labels import ANOMALOUS, LABELS, NORMAL, UNKNOWN
 from trajcheck.eval.detect.local_stats import LocalStats, predictive_score
 from trajcheck.eval.detect.projection import GroupedCurve, group_curve, project
 from trajcheck.eval.errors import MissingChannelsError
@@ -35,9 +36,6 @@ __all__ = [
     "score_frame",
     "score_run",
 ]
-
-#: Sample labels, in the order of the categorical columns written to SCORES.
-LABELS = ("normal", "anomalous", "unknown")
 
 
 @dataclass(frozen=True)
@@ -248,7 +246,7 @@ def score_frame(
         n_samples, known_fraction, statistic_window / threshold_window (short-window
         statistic), statistic_run / threshold_run (whole-run mean), model_hash.
     """
-    det = detector._check_fitted()
+    det = detector.check_fitted()
     missing = [c for c in det.channels_ if c not in df.columns]
     for col in ("run_id", "t"):
         if col not in df.columns:
@@ -275,11 +273,11 @@ def score_frame(
         anomalous = combined > 1.0
         known_fraction = float(np.isfinite(rs.score).mean()) if len(t_np) else 0.0
         if anomalous:
-            verdict = "anomalous"
+            verdict = ANOMALOUS
         elif known_fraction < det.min_known_fraction:
-            verdict = "unknown"
+            verdict = UNKNOWN
         else:
-            verdict = "normal"
+            verdict = NORMAL
         first = float("nan")
         if rs.statistic > thr_w:
             first = first_alarm(t_np, rs.score, rs.smoothed, thr_w, det.smooth_s)

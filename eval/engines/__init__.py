@@ -1,21 +1,16 @@
-"""Scoring engines: the SCORES contract once, and the local and Ray engines on top of it."""
+"""Scoring engines: the SCORES contract once, and the local and Ray engines on top of it.
+
+scores   the SCORES folder: file names, schema, atomic writes, the scoring plan, commit, read
+local    fit a detector from a lake; score a lake run by run on this machine
+ray      score a lake on Ray (the optional extra `trajcheck[ray]`), the same files
+"""
 
 from __future__ import annotations
 
-from trajcheck.eval.engines.local import (
-    RUNS_FILE,
-    RUNS_SCHEMA,
-    SAMPLES_DIR,
-    ScoreReport,
-    commit_runs,
-    fit_lake,
-    plan_scoring,
-    read_scores,
-    score_lake,
-    write_atomic,
-)
+from trajcheck.eval.engines.local import fit_lake, read_scores, score_lake
 from trajcheck.eval.engines.ray import (
     INSTALL_HINT,
+    RAY_REQUIREMENT,
     ActorPlan,
     RayConnectError,
     RayEngineError,
@@ -27,12 +22,41 @@ from trajcheck.eval.engines.ray import (
     ray_session,
     score_lake_ray,
 )
+from trajcheck.eval.engines.scores import (
+    META_FILE,
+    RUN_COLUMNS,
+    RUNS_FILE,
+    RUNS_SCHEMA,
+    SAMPLE_COLUMNS,
+    SAMPLES_DIR,
+    ScoreReport,
+    Scores,
+    ScoringPlan,
+    as_lake,
+    check_compatible,
+    check_tables,
+    commit_runs,
+    plan_scoring,
+    prepare_scoring,
+    read_meta,
+    read_runs,
+    read_scores_folder,
+    samples_file,
+    select_runs,
+    write_atomic,
+    write_meta,
+    write_samples,
+)
 
 __all__ = [
     "INSTALL_HINT",
+    "META_FILE",
+    "RAY_REQUIREMENT",
     "RUNS_FILE",
     "RUNS_SCHEMA",
+    "RUN_COLUMNS",
     "SAMPLES_DIR",
+    "SAMPLE_COLUMNS",
     "ActorPlan",
     "RayConnectError",
     "RayEngineError",
@@ -40,14 +64,27 @@ __all__ = [
     "RayTimeoutError",
     "ScoreReport",
     "ScoreRuns",
+    "Scores",
+    "ScoringPlan",
+    "as_lake",
+    "check_compatible",
+    "check_tables",
     "commit_runs",
     "fit_lake",
     "import_ray",
     "plan_actors",
     "plan_scoring",
+    "prepare_scoring",
     "ray_session",
+    "read_meta",
+    "read_runs",
     "read_scores",
+    "read_scores_folder",
+    "samples_file",
     "score_lake",
     "score_lake_ray",
+    "select_runs",
     "write_atomic",
+    "write_meta",
+    "write_samples",
 ]

@@ -42,13 +42,12 @@ import pyarrow as pa
 from trajcheck.eval.detect.estimator import Detector
 from trajcheck.eval.detect.model_file import to_bytes
 from trajcheck.eval.detect.scoring import score_frame
-from trajcheck.eval.engines.local import (
+from trajcheck.eval.engines.scores import (
     RUNS_SCHEMA,
-    SAMPLES_DIR,
     ScoreReport,
     commit_runs,
-    plan_scoring,
-    write_atomic,
+    prepare_scoring,
+    write_samples,
 )
 from trajcheck.eval.errors import (
     EvalError,
@@ -62,6 +61,7 @@ from trajcheck.ingest.layout import PARTITION
 
 __all__ = [
     "INSTALL_HINT",
+    "RAY_REQUIREMENT",
     "ActorPlan",
     "RayConnectError",
     "RayEngineError",
@@ -74,7 +74,11 @@ __all__ = [
     "score_lake_ray",
 ]
 
+RAY_REQUIREMENT = "ray[data]>=2.61"
+"""What the engine needs: the requirement of pyproject.toml's `ray` extra, kept equal to it."""
+
 INSTALL_HINT = 'pip install "trajcheck[ray]"'
+"""How to install the engine's requirement, RAY_REQUIREMENT."""
 
 #: Ray's loggers that print on the driver; quietened while the engine runs.
 _RAY_LOGGERS = ("ray", "ray.data")
@@ -88,7 +92,7 @@ def import_ray() -> ModuleType:
     except ImportError as err:
         raise RayNotInstalledError(
             f"the Ray engine needs Ray Data, which is not installed ({err}); install the "
-            f"optional extra with `{INSTALL_HINT}` (or `pip install 'ray[data]>=2.9'`)"
+            f"optional extra with `{INSTALL_HINT}` (or `pip install '{RAY_REQUIREMENT}'`)"
         ) from err
     return ray
 
@@ -245,7 +249,7 @@ def _quiet() -> Iterator[None]:
 class ScoreRuns:
     """Ray Data callable class: the model loaded once per actor, one run scored per call.
 
-    model: the detector file's bytes (`detector_io.to_bytes`); model_hash: its SHA-256, checked
+    model: the detector file's bytes (`model_file.to_bytes`); model_hash: its SHA-256, checked
     after loading. device: torch device. out: the SCORES folder (visible to every node).
     """
 
@@ -282,10 +286,7 @@ class ScoreRuns:
         samples, runs = score_frame(self.detector, group.drop(columns="path"))
         for rid in runs["run_id"]:
             part = samples[samples["run_id"] == rid] if len(runs) > 1 else samples
-            write_atomic(
-                pa.Table.from_pandas(part, preserve_index=False),
-                self.out / SAMPLES_DIR / f"{rid}.parquet",
-            )
+            write_samples(self.out, rid, part)
         return _runs_table(runs)
 
 
@@ -327,17 +328,15 @@ def score_lake_ray(
 ) -> ScoreReport:
     """Score the lake's runs matching `where` into SCORES `out` on Ray; see the module doc.
 
-    Same arguments and result as `local_engine.score_lake`, plus: address (None = start a
+    Same arguments and result as `engines.local.score_lake`, plus: address (None = start a
     local Ray, or use the one already initialised), num_cpus and object_store_memory (bytes)
     of a local Ray, actors (pool size; default from the cluster's resources), device (default
     "cuda" where the cluster has GPUs, else "cpu"), timeout_s (the whole scoring, seconds;
     RayTimeoutError past it). The lake and `out` must be on a filesystem every node sees.
     """
-    lake = lake if isinstance(lake, Lake) else Lake(lake)
-    det = detector._check_fitted()
-    out = Path(out)
-    report, todo, sha, existing = plan_scoring(det, lake, out, where, force)
-    (out / SAMPLES_DIR).mkdir(parents=True, exist_ok=True)
+    plan = prepare_scoring(detector, lake, out, where=where, force=force)
+    det, lake, out, report = plan.detector, plan.lake, plan.out, plan.report
+    todo, sha, existing = plan.todo, plan.sha, plan.existing
     if not todo:  # nothing to do: no cluster needed
         report.runs = commit_runs(out, existing, [])
         return report

@@ -2,10 +2,16 @@
 
 from __future__ import annotations
 
+import itertools
+import json
+import pickle
+from pathlib import Path
+
 import numpy as np
 import pandas as pd
 import pytest
 import torch
+from scipy import stats
 
 from trajcheck.eval.detect.estimator import Detector
 from trajcheck.eval.detect.model_file import FORMAT_VERSION
@@ -106,10 +112,24 @@ def test_fit_records_what_it_was_fitted_on(trained: Detector) -> None:
     assert trained.groups_ == list(JOINTS)
     assert trained.channels_[:3] == ["l_leg_kny.position", "l_leg_kny.velocity", "l_leg_kny.effort"]
     assert trained.loo_statistics_.shape == (6, 2)  # window and whole-run statistics
-    assert (trained.thresholds_ >= 1.5 * trained.loo_statistics_.max(0)).all()
     assert trained.min_runs_ == 5
     # Registration: the runs started up to 0.2 s apart.
     assert np.ptp(trained.offsets_) > 0.05
+
+
+def test_thresholds_are_the_calibration_rule_at_half_the_rate_each(trained: Detector) -> None:
+    # docs/method.md §6.3: per statistic, max(log-normal predictive bound at rate / 2, 1.5 x the
+    # largest leave-one-run-out statistic); written out here, not through threshold_from_loo.
+    n = trained.n_runs_
+    rate = trained.false_alarm_rate / 2
+    assert (trained.loo_statistics_ > 0).all()
+    for k in range(2):
+        loo = trained.loo_statistics_[:, k]
+        logs = np.log(loo)
+        spread = stats.t.ppf(1 - rate, n - 1) * logs.std(ddof=1) * np.sqrt(1 + 1 / n)
+        rule = max(float(np.exp(logs.mean() + spread)), 1.5 * float(loo.max()))
+        assert trained.thresholds_[k] == pytest.approx(rule, rel=1e-12), k
+    assert trained.threshold_ == 1.0
 
 
 def test_normal_runs_pass_and_faults_are_found(
@@ -186,8 +206,18 @@ def test_batch_scores_equal_one_run_at_a_time(
         assert r_all.set_index("run_id").loc[rid, "statistic"] == r_one.loc[0, "statistic"]
 
 
-def test_save_load_round_trip(tmp_path, trained: Detector, test_runs) -> None:
+def _refuse_to_unpickle(*args: object, **kwargs: object) -> None:
+    raise AssertionError("loading a model file must not unpickle anything")
+
+
+def test_save_load_round_trip(
+    tmp_path: Path, trained: Detector, test_runs, monkeypatch: pytest.MonkeyPatch
+) -> None:
     path = trained.save(tmp_path / "model.safetensors")
+    # Loading goes through safetensors alone: every way to unpickle fails the test.
+    for name in ("load", "loads", "Unpickler"):
+        monkeypatch.setattr(pickle, name, _refuse_to_unpickle)
+    monkeypatch.setattr(torch, "load", _refuse_to_unpickle)
     back = Detector.load(path, device="cpu")
     assert back.hash_ == trained.hash_
     assert back.channels_ == trained.channels_
@@ -198,7 +228,24 @@ def test_save_load_round_trip(tmp_path, trained: Detector, test_runs) -> None:
     s2, r2 = back.score(test_runs["knee2"])
     pd.testing.assert_frame_equal(s1, s2)
     pd.testing.assert_frame_equal(r1, r2)
-    assert b"pickle" not in path.read_bytes()[:8]
+
+
+def test_model_file_is_tensors_and_a_json_header_only(tmp_path: Path, trained: Detector) -> None:
+    # safetensors: 8-byte little-endian header length, a JSON header, the tensors' raw bytes.
+    raw = trained.save(tmp_path / "model.safetensors").read_bytes()
+    n = int.from_bytes(raw[:8], "little")
+    header = json.loads(raw[8 : 8 + n])
+    meta = header.pop("__metadata__")
+    assert list(meta) == ["trajcheck.detector"]
+    assert json.loads(meta["trajcheck.detector"])["run_ids"] == trained.run_ids_
+    spans = sorted(tuple(v["data_offsets"]) for v in header.values())
+    assert all(set(v) == {"dtype", "shape", "data_offsets"} for v in header.values())
+    assert {v["dtype"] for v in header.values()} <= {"F64", "I64", "U8"}
+    # The tensors tile the rest of the file: no byte outside a tensor.
+    assert spans[0][0] == 0
+    assert all(a[1] == b[0] for a, b in itertools.pairwise(spans))
+    assert 8 + n + spans[-1][1] == len(raw)
+    assert {"curve.value", "stats.precision", "loo_statistics"} <= set(header)
 
 
 def test_scores_are_deterministic(trained: Detector, test_runs) -> None:

@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import re
+import stat
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -11,13 +14,19 @@ import pyarrow.parquet as pq
 import pytest
 from typer.testing import CliRunner
 
+from trajcheck.core.files import default_file_mode
+from trajcheck.core.toml import parse_toml
 from trajcheck.eval.cli import app
 from trajcheck.eval.detect.estimator import Detector
+from trajcheck.eval.engines import scores
 from trajcheck.eval.engines.local import fit_lake, read_scores, score_lake
+from trajcheck.eval.engines.ray import RAY_REQUIREMENT, import_ray
 from trajcheck.eval.errors import (
     EmptySelectionError,
     IncompatibleModelError,
     MissingChannelsError,
+    RayNotInstalledError,
+    ReportError,
 )
 from trajcheck.ingest import Lake, ingest_paths
 
@@ -130,6 +139,39 @@ def test_scoring_a_growing_lake_does_only_the_new_runs(
     assert len(second.scored) == 7
     assert len(read_scores(out)) == 9
     assert not list((out / "samples").glob(".*"))  # no temporary files left behind
+
+
+def test_scores_folder_reads_back_as_written(model: Path, lake: Path, tmp_path: Path) -> None:
+    det = Detector.load(model, device="cpu")
+    out = tmp_path / "scores"
+    report = score_lake(det, lake, out)
+    scores.write_meta(out, {"lake": lake, "model": str(model)})
+    got = scores.read_scores_folder(out)
+    pd.testing.assert_frame_equal(got.runs, read_scores(out))
+    pd.testing.assert_frame_equal(got.runs, report.runs)
+    assert got.meta == {"lake": str(lake), "model": str(model)}
+    assert sorted(set(got.samples["run_id"])) == sorted(got.runs["run_id"])
+    assert len(got.samples) == got.runs["n_samples"].sum()
+    assert scores.read_scores_folder(out, samples=False).samples.empty
+    # Every file the engine and the model writer leave is mode 0666 less the umask, as open()'s.
+    written = [model, out / scores.RUNS_FILE, *(out / scores.SAMPLES_DIR).iterdir()]
+    assert {stat.S_IMODE(p.stat().st_mode) for p in written} == {default_file_mode()}
+    (out / scores.RUNS_FILE).write_bytes(b"not parquet")
+    with pytest.raises(ReportError, match=r"runs\.parquet: not a SCORES runs table"):
+        read_scores(out)
+    with pytest.raises(ReportError, match="cannot read the SCORES Parquet files"):
+        scores.read_scores_folder(out)
+
+
+def test_ray_hint_names_the_ray_extra_of_pyproject(monkeypatch: pytest.MonkeyPatch) -> None:
+    pyproject = Path(__file__).resolve().parents[2] / "pyproject.toml"
+    extras = parse_toml(pyproject.read_text(), str(pyproject), ValueError)["project"][
+        "optional-dependencies"
+    ]
+    assert extras["ray"] == [RAY_REQUIREMENT]
+    monkeypatch.setitem(sys.modules, "ray", None)  # `import ray` fails as if not installed
+    with pytest.raises(RayNotInstalledError, match=re.escape(RAY_REQUIREMENT)):
+        import_ray()
 
 
 def test_bad_input_is_refused_and_nothing_is_written(

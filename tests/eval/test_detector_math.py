@@ -96,6 +96,22 @@ def _brute_force(curve: GridCurve, t: float, alpha: np.ndarray, c: float, window
     return s[f.argmin()], f.min()
 
 
+def _project_one_group(
+    curve: GridCurve,
+    columns: torch.Tensor,
+    mask: torch.Tensor,
+    t: torch.Tensor,
+    z: torch.Tensor,
+    *,
+    c: float,
+    support: tuple[float, float],
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """`project` with one group (columns, mask: (1, d)), time scale c, a 0.3 s window."""
+    grouped = group_curve(curve, columns, mask)
+    c_t = torch.tensor([c])
+    return project(grouped, t, z, columns=columns, c=c_t, window_s=0.3, support=support)
+
+
 def test_projection_finds_the_global_minimum_in_the_window(rng: np.random.Generator) -> None:
     curve = _sine_curve()
     columns = torch.tensor([[0, 1]])
@@ -107,15 +123,7 @@ def test_projection_finds_the_global_minimum_in_the_window(rng: np.random.Genera
     r_true, _, _ = curve.evaluate(t + torch.as_tensor(shift))
     z = r_true + torch.as_tensor(rng.normal(0, 0.05, (n, 2)) * rng.choice([1, 10], (n, 1)))
     c = 3.0
-    s, e = project(
-        group_curve(curve, columns, mask),
-        t,
-        z,
-        columns=columns,
-        c=torch.tensor([c]),
-        window_s=0.3,
-        support=(0.0, 4.0),
-    )
+    s, e = _project_one_group(curve, columns, mask, t, z, c=c, support=(0.0, 4.0))
     for i in range(n):
         s_ref, f_ref = _brute_force(curve, float(t[i]), z[i].numpy(), c, 0.3)
         f_got = c**2 * (float(s[i, 0]) - float(t[i])) ** 2 + float((e[i, 0] ** 2).sum())
@@ -136,15 +144,7 @@ def test_projection_where_the_robot_stands_still_returns_the_sample_time() -> No
     columns, mask = torch.tensor([[0]]), torch.tensor([[True]])
     t = torch.tensor([0.5, 1.0, 1.5], dtype=torch.float64)
     z = torch.tensor([[0.9], [0.7], [0.2]], dtype=torch.float64)
-    s, e = project(
-        group_curve(curve, columns, mask),
-        t,
-        z,
-        columns=columns,
-        c=torch.tensor([2.0]),
-        window_s=0.3,
-        support=(0.0, 2.0),
-    )
+    s, e = _project_one_group(curve, columns, mask, t, z, c=2.0, support=(0.0, 2.0))
     np.testing.assert_allclose(s[:, 0].numpy(), t.numpy(), atol=1e-12)
     np.testing.assert_allclose(e[:, 0, 0].numpy(), [0.2, 0.0, -0.5], atol=1e-12)
 
@@ -156,15 +156,7 @@ def test_projection_ignores_missing_channels() -> None:
     r, _, _ = curve.evaluate(t)
     z = r.clone()
     z[0, 1] = float("nan")
-    s, e = project(
-        group_curve(curve, columns, mask),
-        t,
-        z,
-        columns=columns,
-        c=torch.tensor([3.0]),
-        window_s=0.3,
-        support=(0.0, 4.0),
-    )
+    s, e = _project_one_group(curve, columns, mask, t, z, c=3.0, support=(0.0, 4.0))
     assert torch.isnan(e[0, 0, 1])
     assert not torch.isnan(e[0, 0, 0])
     np.testing.assert_allclose(s[:, 0].numpy(), t.numpy(), atol=1e-6)
@@ -306,14 +298,28 @@ def test_run_mean_statistic_finds_a_persistent_small_deviation() -> None:
     assert run_mean_statistic(np.full((5, 2), np.nan), cap=10.0) == (0.0, -1)
 
 
-def test_threshold_extrapolates_above_the_loo_maximum(rng: np.random.Generator) -> None:
-    loo = rng.lognormal(mean=-1.0, sigma=0.3, size=10)
-    thr = threshold_from_loo(loo, 0.05, margin=1.0)
-    logs = np.log(loo)
-    expect = np.exp(logs.mean() + stats.t.ppf(0.95, 9) * logs.std(ddof=1) * np.sqrt(1.1))
-    assert thr == pytest.approx(max(expect, loo.max()))
-    assert thr >= loo.max()
-    assert threshold_from_loo(loo, 0.05) >= 1.5 * loo.max()
+def _lognormal_bound(loo: np.ndarray, rate: float) -> float:
+    """Predictive upper (1 - rate) bound of a new value under a log-normal fit to `loo`."""
+    logs, n = np.log(loo), loo.size
+    spread = stats.t.ppf(1 - rate, n - 1) * logs.std(ddof=1) * np.sqrt(1 + 1 / n)
+    return float(np.exp(logs.mean() + spread))
+
+
+def test_threshold_is_the_larger_of_the_lognormal_bound_and_the_margin(
+    rng: np.random.Generator,
+) -> None:
+    # docs/method.md §6.3: max(log-normal predictive bound, margin x max LOO statistic).
+    tight = rng.lognormal(mean=-1.0, sigma=0.3, size=10)  # the margin rules
+    wide = np.array([0.02, 0.1, 0.3, 0.5, 1.0, 1.2, 0.04, 0.6, 0.08, 0.9])  # the bound rules
+    assert _lognormal_bound(tight, 0.05) < 1.5 * tight.max()
+    assert _lognormal_bound(wide, 0.05) > 1.5 * wide.max()
+    for loo in (tight, wide):
+        for rate, margin in ((0.05, 1.0), (0.05, 1.5), (0.025, 1.5), (0.2, 2.0)):
+            rule = max(_lognormal_bound(loo, rate), margin * float(loo.max()))
+            got = threshold_from_loo(loo, rate, margin=margin)
+            assert got == pytest.approx(rule, rel=1e-12), (rate, margin)
+    assert threshold_from_loo(tight, 0.05) == pytest.approx(1.5 * tight.max(), rel=1e-12)
+    assert threshold_from_loo(wide, 0.05) == pytest.approx(_lognormal_bound(wide, 0.05), rel=1e-12)
     # Coverage: a new normal run exceeds it about 5 % of the time (averaged over training sets).
     draws = rng.lognormal(-1.0, 0.3, size=(4000, 11))
     thrs = np.array([threshold_from_loo(row[:10], 0.05, margin=1.0) for row in draws])

@@ -1,0 +1,385 @@
+"""The SCORES contract, once: the folder's layout, its schema, how it is written and read.
+
+A SCORES folder holds
+
+    SCORES/samples/<run_id>.parquet   run_id, t, t_model, score, label, <group>.score|label
+    SCORES/runs.parquet               one row per run, RUNS_SCHEMA (see `scoring.score_frame`)
+    SCORES/meta.json                  optional: what wrote it (lake, model), for `trajcheck report`
+
+Every file is written to a temporary name and renamed into place (`write_atomic`), so a crash
+leaves the old files. Every run row records the model's hash and the run's source hash: the
+scoring plan (`plan_scoring`) skips runs already scored by the same model, so a nightly job over
+a growing lake does only the new work; `commit_runs` merges new rows into runs.parquet. Both
+engines (`engines.local`, `engines.ray`) write through this module, so they write the same files;
+`read_runs` (the engines, incremental scoring) and `read_scores_folder` (the report) read them.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import pandas as pd
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+from trajcheck.core.files import atomic_write, write_text_atomic
+from trajcheck.core.jsonio import to_json
+from trajcheck.eval.detect.labels import VERDICTS
+from trajcheck.eval.errors import (
+    EmptySelectionError,
+    IncompatibleModelError,
+    MissingChannelsError,
+    ReportError,
+)
+from trajcheck.ingest import LAKE_SCHEMA_VERSION, Lake
+
+if TYPE_CHECKING:
+    from trajcheck.eval.detect.estimator import Detector
+
+__all__ = [
+    "META_FILE",
+    "RUNS_FILE",
+    "RUNS_SCHEMA",
+    "RUN_COLUMNS",
+    "SAMPLES_DIR",
+    "SAMPLE_COLUMNS",
+    "ScoreReport",
+    "Scores",
+    "ScoringPlan",
+    "as_lake",
+    "check_compatible",
+    "check_tables",
+    "commit_runs",
+    "plan_scoring",
+    "prepare_scoring",
+    "read_meta",
+    "read_runs",
+    "read_scores_folder",
+    "samples_file",
+    "select_runs",
+    "write_atomic",
+    "write_meta",
+    "write_samples",
+]
+
+SAMPLES_DIR = "samples"
+"""Folder of the per-sample tables, one `<run_id>.parquet` per run."""
+
+RUNS_FILE = "runs.parquet"
+"""The per-run table, one row per run."""
+
+META_FILE = "meta.json"
+"""What wrote the folder (lake, model, nominal rates), for `trajcheck report`; optional."""
+
+#: Record files read besides META_FILE, in this order (later keys win): older releases' name.
+_OLD_META_FILES = ("scores.json",)
+
+#: Sample columns every SCORES holds (per-joint `<group>.score` / `<group>.label` are optional).
+SAMPLE_COLUMNS = ("run_id", "t", "score", "label")
+
+#: Run columns every SCORES holds, a baseline's included (RUNS_SCHEMA is the detector's full row).
+RUN_COLUMNS = ("run_id", "verdict", "statistic", "threshold", "first_anomaly_s", "top_channels")
+
+#: Schema of SCORES/runs.parquet (fixed, so appends concatenate).
+RUNS_SCHEMA = pa.schema(
+    [
+        ("run_id", pa.string()),
+        ("verdict", pa.string()),
+        ("statistic", pa.float64()),
+        ("threshold", pa.float64()),
+        ("first_anomaly_s", pa.float64()),
+        ("top_channels", pa.list_(pa.string())),
+        ("offset_s", pa.float64()),
+        ("n_samples", pa.int64()),
+        ("known_fraction", pa.float64()),
+        ("statistic_window", pa.float64()),
+        ("threshold_window", pa.float64()),
+        ("statistic_run", pa.float64()),
+        ("threshold_run", pa.float64()),
+        ("model_hash", pa.string()),
+        ("source_sha256", pa.string()),
+    ]
+)
+
+
+# -- writing ---------------------------------------------------------------------------------
+
+
+def write_atomic(table: pa.Table, path: Path) -> None:
+    """Write `table` as the Parquet file `path`, all or nothing (`core.files.atomic_write`)."""
+    atomic_write(path, lambda tmp: pq.write_table(table, tmp))
+
+
+def samples_file(out: Path, run_id: str) -> Path:
+    """SCORES/samples/<run_id>.parquet: where run `run_id`'s per-sample table lives."""
+    return out / SAMPLES_DIR / f"{run_id}.parquet"
+
+
+def write_samples(out: Path, run_id: str, samples: pd.DataFrame) -> Path:
+    """Write one run's per-sample table (`score_frame`'s samples) into SCORES `out`."""
+    path = samples_file(out, run_id)
+    write_atomic(pa.Table.from_pandas(samples, preserve_index=False), path)
+    return path
+
+
+def write_meta(out: str | Path, meta: Mapping[str, Any]) -> Path:
+    """Write SCORES/meta.json (indented JSON, `core.jsonio`), atomically; returns its path."""
+    return write_text_atomic(Path(out) / META_FILE, to_json(dict(meta), indent=2))
+
+
+def commit_runs(out: Path, table: pd.DataFrame, pending: Sequence[pd.DataFrame]) -> pd.DataFrame:
+    """Merge new run rows (replacing older rows of the same run) and rewrite runs.parquet.
+
+    table: the runs table so far; pending: new rows (`score_frame`'s runs + source_sha256).
+    Returns the merged table, sorted by run_id, as written. Nothing pending and runs.parquet
+    already there: nothing is written.
+    """
+    if pending:
+        new = pd.concat(list(pending), ignore_index=True)
+        keep = table[~table["run_id"].isin(new["run_id"])] if not table.empty else table
+        table = pd.concat([keep, new], ignore_index=True) if not keep.empty else new
+    elif (out / RUNS_FILE).exists():
+        return table
+    table = table.sort_values("run_id", kind="stable", ignore_index=True)
+    cols = {name: table.get(name) for name in RUNS_SCHEMA.names}
+    arrow = pa.Table.from_pydict(
+        {k: (list(v) if v is not None else [None] * len(table)) for k, v in cols.items()},
+        schema=RUNS_SCHEMA,
+    )
+    write_atomic(arrow, out / RUNS_FILE)
+    return table
+
+
+# -- reading ---------------------------------------------------------------------------------
+
+
+def read_runs(out: str | Path) -> pd.DataFrame:
+    """SCORES/runs.parquet in RUNS_SCHEMA as a DataFrame (empty, with the schema's columns, if
+    there is none yet); raises ReportError where the file is not a readable runs table."""
+    path = Path(out) / RUNS_FILE
+    if not path.exists():
+        return RUNS_SCHEMA.empty_table().to_pandas()
+    try:
+        return pq.read_table(path, schema=RUNS_SCHEMA).to_pandas()
+    except (OSError, ValueError) as err:  # pyarrow's errors derive from these
+        raise ReportError(f"{path}: not a SCORES runs table ({err})") from err
+
+
+@dataclass
+class Scores:
+    """A SCORES folder read into memory: samples (run_id, t, score, label, per-joint columns),
+    runs (one row per run) and whatever the detector recorded about itself in `meta`."""
+
+    path: Path
+    samples: pd.DataFrame
+    runs: pd.DataFrame
+    meta: dict[str, Any] = field(default_factory=dict)
+
+
+def read_scores_folder(
+    path: str | Path, *, columns: Sequence[str] | None = None, samples: bool = True
+) -> Scores:
+    """Read a SCORES folder, checking its layout; raises ReportError saying what is wrong.
+
+    columns: sample columns to read besides SAMPLE_COLUMNS (None = all). samples: False reads
+    only runs.parquet and the record (`Scores.samples` is then empty, with SAMPLE_COLUMNS).
+    runs.parquet is read as written (a baseline's may have other columns than RUNS_SCHEMA);
+    it must hold RUN_COLUMNS, and every verdict must be one of VERDICTS.
+    """
+    path = Path(path)
+    runs_file, samples_dir = path / RUNS_FILE, path / SAMPLES_DIR
+    if not path.is_dir():
+        raise ReportError(f"{path}: no such SCORES folder (write one with `trajcheck score`)")
+    if not runs_file.is_file():
+        raise ReportError(f"{path}: {RUNS_FILE} is missing; is this a SCORES folder?")
+    if samples and not samples_dir.exists():
+        raise ReportError(f"{path}: {SAMPLES_DIR}/ is missing; is this a SCORES folder?")
+    try:
+        runs = pd.read_parquet(runs_file)
+        if samples:
+            cols = None if columns is None else list(dict.fromkeys([*SAMPLE_COLUMNS, *columns]))
+            frame = pd.read_parquet(samples_dir, columns=cols)
+        else:
+            frame = pd.DataFrame(columns=list(SAMPLE_COLUMNS))
+    except (OSError, ValueError) as err:  # pyarrow's errors derive from these
+        raise ReportError(f"{path}: cannot read the SCORES Parquet files: {err}") from err
+    check_tables(path, runs, frame)
+    frame["run_id"] = frame["run_id"].astype(str)
+    runs["run_id"] = runs["run_id"].astype(str)
+    return Scores(path=path, samples=frame, runs=runs, meta=read_meta(path))
+
+
+def check_tables(path: Path, runs: pd.DataFrame, samples: pd.DataFrame) -> None:
+    """Raise ReportError unless runs / samples hold RUN_COLUMNS / SAMPLE_COLUMNS and every
+    verdict is one of VERDICTS. path: the SCORES folder (named in the message)."""
+    for name, frame, need in (
+        (RUNS_FILE, runs, RUN_COLUMNS),
+        (f"{SAMPLES_DIR}/", samples, SAMPLE_COLUMNS),
+    ):
+        missing = [c for c in need if c not in frame.columns]
+        if missing:
+            raise ReportError(f"{path / name}: missing column(s) {', '.join(missing)}")
+    bad = sorted(set(runs["verdict"].astype(str)) - set(VERDICTS))
+    if bad:
+        raise ReportError(
+            f"{path / RUNS_FILE}: verdict must be one of {', '.join(VERDICTS)}; "
+            f"found {', '.join(bad)}"
+        )
+
+
+def read_meta(path: str | Path) -> dict[str, Any]:
+    """The record of whoever wrote SCORES `path` (lake, model, nominal rates): META_FILE (and an
+    older release's scores.json), then runs.parquet's `trajcheck*` Parquet metadata keys."""
+    path = Path(path)
+    meta: dict[str, Any] = {}
+    for name in (META_FILE, *_OLD_META_FILES):
+        if (path / name).is_file():
+            try:
+                meta.update(json.loads((path / name).read_text()))
+            except json.JSONDecodeError as err:
+                raise ReportError(f"{path / name}: not valid JSON: {err}") from err
+    runs_file = path / RUNS_FILE
+    kv = (pq.read_schema(runs_file).metadata or {}) if runs_file.is_file() else {}
+    for key, value in kv.items():
+        k = key.decode(errors="replace")
+        if k.startswith("trajcheck"):
+            try:
+                parsed = json.loads(value)
+            except json.JSONDecodeError:
+                parsed = value.decode(errors="replace")
+            if isinstance(parsed, dict):
+                meta.update(parsed)
+            else:
+                meta[k] = parsed
+    return meta
+
+
+# -- the scoring plan --------------------------------------------------------------------------
+
+
+@dataclass
+class ScoreReport:
+    """What a scoring engine did: runs scored and skipped, and the whole runs table after it."""
+
+    out: Path
+    scored: list[str] = field(default_factory=list)
+    skipped: list[str] = field(default_factory=list)
+    runs: pd.DataFrame = field(default_factory=pd.DataFrame)
+
+
+def as_lake(lake: Lake | str | Path) -> Lake:
+    """`lake` as a Lake (a path names the lake's folder)."""
+    return lake if isinstance(lake, Lake) else Lake(lake)
+
+
+def select_runs(lake: Lake, where: Mapping[str, str] | None) -> pd.DataFrame:
+    """The lake's runs table rows matching `where` (e.g. {"scenario": "normal"}); raises
+    EmptySelectionError where the lake is missing or nothing matches."""
+    if not lake.path.is_dir():
+        raise EmptySelectionError(f"{lake.path}: no such lake (run `trajcheck ingest` first)")
+    runs = lake.runs(dict(where or {}))
+    if runs.empty:
+        sel = " ".join(f"{k}={v}" for k, v in (where or {}).items()) or "(all runs)"
+        raise EmptySelectionError(f"{lake.path}: no runs match {sel}")
+    return runs
+
+
+def check_compatible(det: Detector, lake: Lake, runs: pd.DataFrame) -> None:
+    """Raise unless the fitted `det` can score the selected `runs` of `lake`: the same lake
+    schema version and robot (IncompatibleModelError), every model channel present in every
+    run (MissingChannelsError)."""
+    if det.lake_schema_version_ is not None and det.lake_schema_version_ != LAKE_SCHEMA_VERSION:
+        raise IncompatibleModelError(
+            f"the model was fitted on lake schema version {det.lake_schema_version_}, this "
+            f"trajcheck reads version {LAKE_SCHEMA_VERSION}; refit it with `trajcheck fit`"
+        )
+    if "schema_version" in runs:
+        bad = sorted({int(v) for v in runs["schema_version"].dropna()} - {LAKE_SCHEMA_VERSION})
+        if bad:
+            raise IncompatibleModelError(
+                f"{lake.path}: runs of lake schema version {bad}, expected {LAKE_SCHEMA_VERSION}"
+            )
+    if det.robot_ is not None and "robot" in runs:
+        other = sorted({str(r) for r in runs["robot"].dropna()} - {det.robot_})
+        if other:
+            raise IncompatibleModelError(
+                f"the model was fitted for robot {det.robot_!r} but the selected runs in "
+                f"{lake.path} are of robot(s) {other}"
+            )
+    for rid in runs["run_id"]:
+        have = set(lake.channels([rid]))
+        lacking = [c for c in det.channels_ if c not in have]
+        if lacking:
+            raise MissingChannelsError(
+                f"{lake.path}: run {rid!r} lacks {len(lacking)} channel(s) the model was "
+                f"fitted on: {', '.join(lacking[:6])}{' ...' if len(lacking) > 6 else ''}"
+            )
+
+
+def plan_scoring(
+    det: Detector, lake: Lake, out: Path, where: Mapping[str, str] | None, force: bool
+) -> tuple[ScoreReport, list[str], dict[str, Any], pd.DataFrame]:
+    """What a scoring engine must do: (report with the skipped runs, run ids to score,
+    run_id -> source sha256, the existing SCORES/runs table).
+
+    Selection, compatibility checks and the skip rule shared by every engine: a run is skipped
+    when SCORES already has a row for it with this model's hash and the same source hash,
+    unless `force`. Raises before anything is written.
+    """
+    runs = select_runs(lake, where)
+    check_compatible(det, lake, runs)
+    existing = read_runs(out)
+    sha = dict(zip(runs["run_id"], runs.get("source_sha256", pd.Series(dtype=str)), strict=False))
+    done: set[tuple[str, str, str]] = set()
+    if not force and not existing.empty:
+        done = {
+            (r, h, s or "")
+            for r, h, s in zip(
+                existing["run_id"], existing["model_hash"], existing["source_sha256"], strict=True
+            )
+        }
+    report = ScoreReport(out=out)
+    todo: list[str] = []
+    for rid in runs["run_id"]:
+        if (rid, det.hash_, sha.get(rid) or "") in done:
+            report.skipped.append(rid)
+        else:
+            todo.append(rid)
+    return report, todo, sha, existing
+
+
+@dataclass
+class ScoringPlan:
+    """A scoring job ready to run (`prepare_scoring`): the fitted detector, the lake, the
+    SCORES folder `out`, the report (skipped runs filled in), the run ids `todo` to score in
+    the lake's order, run_id -> source sha256, and the runs table already in SCORES."""
+
+    detector: Detector
+    lake: Lake
+    out: Path
+    report: ScoreReport
+    todo: list[str]
+    sha: dict[str, Any]
+    existing: pd.DataFrame
+
+
+def prepare_scoring(
+    detector: Detector,
+    lake: Lake | str | Path,
+    out: str | Path,
+    *,
+    where: Mapping[str, str] | None = None,
+    force: bool = False,
+) -> ScoringPlan:
+    """Every engine's first step: check `detector` is fitted, plan (`plan_scoring`) and create
+    SCORES/samples/. Raises (NotFittedError, EmptySelectionError, IncompatibleModelError,
+    MissingChannelsError) before anything is written."""
+    det = detector.check_fitted()
+    lake, out = as_lake(lake), Path(out)
+    report, todo, sha, existing = plan_scoring(det, lake, out, where, force)
+    (out / SAMPLES_DIR).mkdir(parents=True, exist_ok=True)
+    return ScoringPlan(det, lake, out, report, todo, sha, existing)
