@@ -14,6 +14,7 @@ from collections.abc import Mapping, Sequence
 from typing import TYPE_CHECKING, Any
 
 from trajcheck.core.jsonio import to_json
+from trajcheck.eval.detect.labels import ANOMALOUS, NORMAL, UNKNOWN
 from trajcheck.eval.report.summary import METRIC_HEADERS, RUN_HEADERS, metric_table, run_table
 
 if TYPE_CHECKING:
@@ -33,7 +34,7 @@ def print_summary(summary: Mapping[str, Any], console: Console | None = None) ->
     )
     for h in RUN_HEADERS:
         table.add_column(h, overflow="fold")
-    style = {"anomalous": "bold red", "normal": "green", "unknown": "yellow"}
+    style = {ANOMALOUS: "bold red", NORMAL: "green", UNKNOWN: "yellow"}
     previous = None
     for row in run_table(summary):
         if previous is not None and row[0] != previous:
@@ -63,8 +64,8 @@ def _intro(summary: Mapping[str, Any]) -> list[str]:
         + ".",
     ]
     scen = ", ".join(
-        f"{s['scenario']}: {s['anomalous']}/{s['runs']} anomalous"
-        + (f" ({s['unknown']} unknown)" if s["unknown"] else "")
+        f"{s['scenario']}: {s[ANOMALOUS]}/{s['runs']} anomalous"
+        + (f" ({s[UNKNOWN]} unknown)" if s[UNKNOWN] else "")
         for s in summary["scenarios"]
     )
     lines.append(f"Per scenario: {scen}.")
