@@ -15,6 +15,8 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from trajcheck.core.files import atomic_write, write_text_atomic
+from trajcheck.core.jsonio import to_json
 from trajcheck.eval.baselines.calibrated import CalibratedBaseline, run_arrays
 from trajcheck.eval.report.metrics import RunTruth
 
@@ -81,17 +83,26 @@ def run_baseline(
 
 
 def write_scores(path: str | Path, samples: pd.DataFrame, runs: pd.DataFrame, **meta: Any) -> Path:
-    """Write frames as a SCORES folder (so `trajcheck report` reads a baseline's results)."""
-    import json
+    """Write frames as a SCORES folder (so `trajcheck report` reads a baseline's results).
 
+    samples / runs: the SCORES tables (`CalibratedBaseline.score`); meta: SCORES/meta.json's
+    fields (strings, numbers, paths). Each file is replaced atomically (`core.files`), and
+    meta.json, the record of what the folder holds, is removed first and written last, so a
+    crash half way never leaves a record over tables it does not describe.
+    """
     path = Path(path)
+    (path / "meta.json").unlink(missing_ok=True)
     (path / "samples").mkdir(parents=True, exist_ok=True)
     for old in (path / "samples").glob("*.parquet"):
         old.unlink()
-    samples.to_parquet(path / "samples" / "part-0.parquet", index=False)
-    runs.to_parquet(path / "runs.parquet", index=False)
-    (path / "meta.json").write_text(json.dumps(meta, indent=2, default=str))
+    _write_parquet(samples, path / "samples" / "part-0.parquet")
+    _write_parquet(runs, path / "runs.parquet")
+    write_text_atomic(path / "meta.json", to_json(meta, indent=2))
     return path
+
+
+def _write_parquet(frame: pd.DataFrame, path: Path) -> None:
+    atomic_write(path, lambda tmp: frame.to_parquet(tmp, index=False))
 
 
 def compare_scores(

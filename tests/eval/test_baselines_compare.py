@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import json
 import math
+from pathlib import Path
 
 import pandas as pd
 import pytest
@@ -14,6 +16,7 @@ from trajcheck.eval.baselines.compare import (
     comparison_markdown,
     dose_response,
     dose_response_markdown,
+    write_scores,
 )
 
 
@@ -66,3 +69,28 @@ def test_compare_command_rejects_unknown_methods() -> None:
     assert "Error: --methods: unknown baseline(s) svm" in result.output
     helped = CliRunner().invoke(app, ["--help"])
     assert "matrix profile" in helped.output
+
+
+def test_write_scores_replaces_the_folder_and_records_it_last(tmp_path: Path) -> None:
+    out = tmp_path / "lof"
+    (out / "samples").mkdir(parents=True)
+    (out / "samples" / "stale.parquet").write_bytes(b"old")
+    samples = pd.DataFrame({"run_id": ["r1"], "t": [0.0], "score": [1.5], "label": ["normal"]})
+    runs = pd.DataFrame({"run_id": ["r1"], "verdict": ["normal"]})
+    write_scores(out, samples, runs, lake=tmp_path / "lake", method="pyod-lof", inputs="k")
+    assert sorted(p.name for p in (out / "samples").iterdir()) == ["part-0.parquet"]
+    pd.testing.assert_frame_equal(pd.read_parquet(out / "runs.parquet"), runs)
+    meta = (out / "meta.json").read_text()
+    assert json.loads(meta) == {"lake": str(tmp_path / "lake"), "method": "pyod-lof", "inputs": "k"}
+    assert meta.startswith('{\n  "lake": ')  # indent=2, as before
+    assert not [p for p in out.rglob("*") if p.name.endswith(".tmp")]  # atomic: no leftovers
+
+    def broken(*args: object, **kwargs: object) -> None:
+        raise OSError("disk full")
+
+    # A crash half way leaves no record over tables it does not describe: a rerun redoes it.
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(pd.DataFrame, "to_parquet", broken)
+        with pytest.raises(OSError, match="disk full"):
+            write_scores(out, samples, runs, lake="x", method="pyod-lof", inputs="k2")
+    assert not (out / "meta.json").exists()
