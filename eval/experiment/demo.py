@@ -131,7 +131,8 @@ def run_paper_demo(
 ) -> ExperimentResult:
     """The main job: the recipe's data set simulated, ingested, fitted, scored and reported in
     `work` (see `trajcheck.eval.experiment.pipeline.run_experiment`); progress bars on `console`."""
-    from trajcheck.eval.experiment.pipeline import load_recipe, run_experiment
+    from trajcheck.eval.experiment.pipeline import run_experiment
+    from trajcheck.eval.experiment.recipe import load_recipe
 
     return run_experiment(
         load_recipe(recipe),
@@ -145,7 +146,7 @@ def run_paper_demo(
 
 def print_paper_demo(result: ExperimentResult, console: Console) -> None:
     """The summary table, what was reused, and where the report is."""
-    from trajcheck.eval.report.render import print_summary
+    from trajcheck.eval.report import print_summary
 
     print_summary(result.summary, console)
     reused = "reused" if result.reused_model else "fitted"

@@ -25,7 +25,7 @@ def test_bench_compare_trajcheck_against_the_baselines() -> None:
     from trajcheck.eval.baselines.compare import run_baseline
     from trajcheck.eval.detect.estimator import Detector
     from trajcheck.eval.engines.local import fit_lake
-    from trajcheck.eval.experiment.pipeline import load_recipe, run_compare
+    from trajcheck.eval.experiment import load_recipe, run_compare
     from trajcheck.ingest import Lake
 
     recipe = load_recipe(os.environ.get("TRAJCHECK_BENCH_RECIPE", "paper"))

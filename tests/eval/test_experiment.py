@@ -12,9 +12,9 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
 
-from trajcheck.eval.experiment.pipeline import (
+from trajcheck.eval.experiment import (
     PlannedRun,
-    _inputs_hash,
+    inputs_hash,
     parse_recipe,
     run_experiment,
 )
@@ -141,17 +141,17 @@ def test_second_run_reuses_files_model_and_scores(first: tuple[Path, object]) ->
 
 def test_model_inputs_hash_changes_with_sources_and_parameters() -> None:
     runs = pd.DataFrame({"run_id": ["a", "b"], "source_sha256": ["1", "2"]})
-    same = _inputs_hash(runs, {"false_alarm_rate": 0.05})
-    assert same == _inputs_hash(runs.iloc[::-1], {"false_alarm_rate": 0.05})  # order-free
-    assert same != _inputs_hash(runs, {"false_alarm_rate": 0.1})
-    assert same != _inputs_hash(runs.assign(source_sha256=["1", "3"]), {"false_alarm_rate": 0.05})
+    same = inputs_hash(runs, {"false_alarm_rate": 0.05})
+    assert same == inputs_hash(runs.iloc[::-1], {"false_alarm_rate": 0.05})  # order-free
+    assert same != inputs_hash(runs, {"false_alarm_rate": 0.1})
+    assert same != inputs_hash(runs.assign(source_sha256=["1", "3"]), {"false_alarm_rate": 0.05})
 
 
 def test_compare_runs_a_baseline_on_the_same_runs_and_reuses_it(
     first: tuple[Path, object],
 ) -> None:
     pytest.importorskip("pyod")
-    from trajcheck.eval.experiment.pipeline import run_compare
+    from trajcheck.eval.experiment import run_compare
 
     work, result = first
     recipe = parse_recipe(RECIPE, "tiny.toml")

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from trajcheck.eval.experiment.pipeline import (
+from trajcheck.eval.experiment import (
     RecipeError,
     dose_scenario,
     load_recipe,
@@ -67,14 +67,27 @@ def test_dose_scenarios_put_one_fault_on_the_normal_walk() -> None:
     ("text", "match"),
     [
         ("name = [", "not valid TOML"),
-        ('nam = "x"', "field 'nam' is unknown"),
+        ('nam = "x"', r"^my.toml: unknown key 'nam' \(known: description, detector, "),
         ('name = "x"', "needs at least one"),
         (MINIMAL.replace("runs = 10", "runs = 2"), r"need at least \d+ runs in all .*got 2"),
         (MINIMAL.replace("runs = 10", "runs = 0"), "'runs' must be an integer >= 1"),
         (MINIMAL.replace('role = "train"', 'role = "dev"'), "'role' is 'dev'"),
         (MINIMAL.replace("seed = 10", ""), "field 'seed' is required"),
         (MINIMAL.replace('name = "train"', 'name = "a b"'), "simple name"),
-        (MINIMAL + "colour = 1\n", "field 'colour' is unknown"),
+        (
+            MINIMAL + "colour = 1\n",
+            r"^my.toml: groups\[0\]: unknown key 'colour' \(known: format, ",
+        ),
+        (
+            MINIMAL + "[ingest]\ncom = false\nfk = 1\n",
+            r"^my.toml: ingest: unknown key 'fk' \(known: com\)",
+        ),
+        (MINIMAL + "[ingest]\ncom = 1\n", "field 'ingest.com' must be true or false"),
+        (MINIMAL + "[dose_response]\nrun = 3\n", r"^my.toml: dose_response: unknown key 'run'"),
+        (
+            MINIMAL + '[[dose_response.faults]]\nkind = "joint_damping"\nlevel = [2.0]\n',
+            r"^my.toml: dose_response.faults\[0\]: unknown key 'level' \(known: joint, kind, ",
+        ),
         (MINIMAL.replace('name = "tiny"', 'name = "tiny"\nformat = "csv"'), "'format' is 'csv'"),
         (MINIMAL + MINIMAL.split("\n", 2)[2], "repeated: train"),
         (MINIMAL + "[dose_response]\nfaults = []\n", "needs at least one table"),
@@ -106,3 +119,47 @@ def test_bad_recording_override_is_caught_by_the_scenario_parser(tmp_path: Path)
     recipe = parse_recipe(text, "r.toml")
     with pytest.raises(ScenarioError, match=r"r.toml: group train .*rate_hz"):
         plan_runs(recipe, tmp_path)
+
+
+#: Every public name of `trajcheck.eval.experiment` when it was one module.
+OLD_NAMES = (
+    "FORMATS",
+    "ROLES",
+    "RecipeError",
+    "Group",
+    "DoseFault",
+    "DoseResponse",
+    "Recipe",
+    "recipe_dir",
+    "parse_recipe",
+    "load_recipe",
+    "scenario_toml",
+    "group_scenario",
+    "dose_scenario",
+    "PlannedRun",
+    "run_file",
+    "plan_runs",
+    "ExperimentResult",
+    "simulate_missing",
+    "ingest_runs",
+    "run_ids_by_group",
+    "fit_or_reuse",
+    "score_into",
+    "run_experiment",
+    "plan_dose_runs",
+    "ComparisonResult",
+    "run_compare",
+)
+
+
+def test_the_names_of_the_one_module_still_import() -> None:
+    import trajcheck.eval.experiment as experiment
+    from trajcheck.eval.experiment import pipeline
+
+    missing = [n for n in OLD_NAMES if n not in experiment.__all__ or not hasattr(experiment, n)]
+    assert missing == []
+    # The pipeline module's names before the split, from their new modules.
+    assert pipeline.load_recipe is experiment.load_recipe
+    assert pipeline.run_compare is experiment.run_compare
+    with pytest.raises(AttributeError, match="no attribute 'nope'"):
+        _ = pipeline.nope
