@@ -22,13 +22,12 @@ from rosbags.typesys import Stores, get_typestore
 from trajcheck.ingest.batchdecode import decode_joint_states, decode_odometry
 from trajcheck.ingest.channels import Piece
 from trajcheck.ingest.clean import MISSING
-from trajcheck.ingest.errors import CorruptSourceError, NoJointStateError
-from trajcheck.ingest.profiles import RobotProfile, detect_profile, unknown_profile
+from trajcheck.ingest.errors import CorruptSourceError, DecodeError, NoJointStateError
+from trajcheck.ingest.profiles import RobotProfile, resolve_profile
 from trajcheck.ingest.rawdecode import (
     JOINT_STATE_TYPES,
     ODOMETRY_TYPES,
     STRING_TYPES,
-    DecodeError,
     JointStateDecoder,
     OdometryDecoder,
     decode_string,
@@ -281,12 +280,7 @@ class BagRun:
         return Piece(t_ns[keep], joints[keep, :J])
 
     def _resolve_profile(self, names: tuple[str, ...]) -> RobotProfile:
-        if self.profile is None:
-            found = detect_profile(names)
-            if found is None:
-                found = unknown_profile(names)
-                self.notes.append("unknown robot: no profile knows its joint names; no CoM")
-            self.profile = found
+        self.profile = resolve_profile(self.profile, names, self.notes)
         return self.profile
 
     def _skew_ok(self, stamps: np.ndarray, log: np.ndarray, unstamped: np.ndarray) -> np.ndarray:

@@ -15,12 +15,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from trajcheck.ingest.rawdecode import (
-    DecodeError,
-    JointStateDecoder,
-    LengthMismatchError,
-    OdometryDecoder,
-)
+from trajcheck.ingest.errors import DecodeError, LengthMismatchError
+from trajcheck.ingest.rawdecode import JointStateDecoder, OdometryDecoder
 
 #: Batches with fewer rows of one length go to the scalar decoder (numpy's per-call cost).
 MIN_ROWS = 8

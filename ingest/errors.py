@@ -41,6 +41,18 @@ class ParquetSchemaError(SourceError, KeyError):
         return str(self.args[0]) if self.args else ""
 
 
+class DecodeError(IngestError, ValueError):
+    """A bag message could not be decoded, by the fast path or by rosbags.
+
+    Raised by `trajcheck.ingest.rawdecode` per message; the bag reader counts it (a dropped
+    message) rather than failing the file.
+    """
+
+
+class LengthMismatchError(DecodeError):
+    """A JointState array's length is neither 0 nor len(name)."""
+
+
 class MappingError(IngestError, ValueError):
     """Parquet column-mapping options that cannot work (unknown layout or time unit)."""
 

@@ -15,7 +15,7 @@ import pyarrow.parquet as pq
 from trajcheck.ingest.channels import BASE_FIELDS, FIELDS, Piece
 from trajcheck.ingest.clean import MISSING
 from trajcheck.ingest.errors import CorruptSourceError, MappingError, ParquetSchemaError
-from trajcheck.ingest.profiles import RobotProfile, detect_profile, unknown_profile
+from trajcheck.ingest.profiles import RobotProfile, resolve_profile
 from trajcheck.ingest.sources import Source
 
 TRUTH_KEY = b"trajcheck.truth"
@@ -166,11 +166,8 @@ class ParquetSource:
                 f"{self.source.path}: wide Parquet has no `<joint>{m.separator}position|velocity|"
                 f"effort` column; columns: {self.schema.names[:12]} (use the mapping options)"
             )
-        profile = self.profile or detect_profile(joints)
-        notes = []
-        if profile is None:
-            profile = unknown_profile(joints)
-            notes.append("unknown robot: no profile knows its joint names; no CoM")
+        notes: list[str] = []
+        profile = resolve_profile(self.profile, joints, notes)
         index = profile.index_map()
         outside = [j for j in joints if j not in index]
         if outside:
@@ -257,11 +254,8 @@ class ParquetSource:
         self, key: str, t_ns: np.ndarray, jn: np.ndarray, values: np.ndarray
     ) -> ParquetRun:
         names = list(dict.fromkeys(jn.tolist()))
-        profile = self.profile or detect_profile(names)
-        notes = []
-        if profile is None:
-            profile = unknown_profile(names)
-            notes.append("unknown robot: no profile knows its joint names; no CoM")
+        notes: list[str] = []
+        profile = resolve_profile(self.profile, names, notes)
         index = profile.index_map()
         J = len(profile.joint_names)
         col = np.array([index.get(n, J) for n in jn], dtype=np.intp)

@@ -112,3 +112,25 @@ def detect_profile(names: Iterable[str]) -> RobotProfile | None:
 def unknown_profile(names: Iterable[str]) -> RobotProfile:
     """A profile for an unknown robot: its names as they come, in first-seen order, no CoM."""
     return RobotProfile(name="unknown", joint_names=tuple(dict.fromkeys(names)))
+
+
+#: The run note of a robot no profile knows.
+UNKNOWN_ROBOT_NOTE = "unknown robot: no profile knows its joint names; no CoM"
+
+
+def resolve_profile(
+    given: RobotProfile | None, names: Iterable[str], notes: list[str]
+) -> RobotProfile:
+    """The profile of a run whose joints are `names`.
+
+    `given` (the caller named one) wins; else the built-in profile that knows every name; else
+    `unknown_profile(names)`, with `UNKNOWN_ROBOT_NOTE` appended to `notes`.
+    """
+    if given is not None:
+        return given
+    names = list(names)
+    found = detect_profile(names)
+    if found is None:
+        notes.append(UNKNOWN_ROBOT_NOTE)
+        return unknown_profile(names)
+    return found

@@ -14,6 +14,8 @@ from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 
+from trajcheck.ingest.errors import DecodeError, LengthMismatchError
+
 if TYPE_CHECKING:
     from rosbags.typesys.store import Typestore
 
@@ -27,12 +29,20 @@ _ROS1_HEADER = struct.Struct("<IIII")  # seq, sec, nsec, len(frame_id)
 _CDR_LE = b"\x00\x01"
 
 
-class DecodeError(ValueError):
-    """A message could not be decoded, by the fast path or by rosbags."""
+def _header(raw: bytes, cdr: bool) -> tuple[int, int]:
+    """(header.stamp in ns, offset of the first u32 field after the header) of a message.
 
-
-class LengthMismatchError(DecodeError):
-    """A JointState array's length is neither 0 nor len(name)."""
+    ROS1: seq, sec, nsec, then frame_id. Little-endian CDR: 4 bytes of encapsulation, sec, nsec,
+    frame_id (with its NUL), then padding to 4 bytes. ValueError for any other CDR.
+    """
+    if cdr:
+        if raw[:2] != _CDR_LE:
+            raise ValueError("not little-endian CDR")
+        sec, nsec = _I32U32.unpack_from(raw, 4)
+        (flen,) = _U32.unpack_from(raw, 12)
+        return sec * 1_000_000_000 + nsec, (16 + flen + 3) & ~3
+    _, sec, nsec, flen = _ROS1_HEADER.unpack_from(raw, 0)
+    return sec * 1_000_000_000 + nsec, 16 + flen
 
 
 class JointStateSample(NamedTuple):
@@ -151,8 +161,7 @@ class JointStateDecoder:
         return raw[o:end], end
 
     def _fast_ros1(self, raw: bytes) -> JointStateSample:
-        _, sec, nsec, flen = _ROS1_HEADER.unpack_from(raw, 0)
-        o = 16 + flen
+        stamp, o = _header(raw, cdr=False)
         (n,) = _U32.unpack_from(raw, o)
         nid, o = self._names(raw, o + 4, n, pad4=False)
         pos, o = self._array(raw, o, n, cdr=False)
@@ -160,14 +169,10 @@ class JointStateDecoder:
         eff, o = self._array(raw, o, n, cdr=False)
         if o != len(raw):
             raise ValueError("trailing bytes")
-        return JointStateSample(sec * 1_000_000_000 + nsec, nid, pos, vel, eff)
+        return JointStateSample(stamp, nid, pos, vel, eff)
 
     def _fast_cdr(self, raw: bytes) -> JointStateSample:
-        if raw[:2] != _CDR_LE:
-            raise ValueError("not little-endian CDR")
-        sec, nsec = _I32U32.unpack_from(raw, 4)
-        (flen,) = _U32.unpack_from(raw, 12)
-        o = (16 + flen + 3) & ~3
+        stamp, o = _header(raw, cdr=True)
         (n,) = _U32.unpack_from(raw, o)
         nid, o = self._names(raw, o + 4, n, pad4=True)
         pos, o = self._array(raw, o, n, cdr=True)
@@ -175,7 +180,7 @@ class JointStateDecoder:
         eff, o = self._array(raw, o, n, cdr=True)
         if not 0 <= len(raw) - o < 4:  # CDR may pad the end to 4 bytes
             raise ValueError("trailing bytes")
-        return JointStateSample(sec * 1_000_000_000 + nsec, nid, pos, vel, eff)
+        return JointStateSample(stamp, nid, pos, vel, eff)
 
     def _slow(self, raw: bytes) -> JointStateSample:
         msg = _deserialize(self._typestore, raw, self._msgtype, self.cdr)
@@ -228,18 +233,11 @@ class OdometryDecoder:
             return None
 
     def _fast(self, raw: bytes) -> OdometrySample:
-        if self.cdr:
-            if raw[:2] != _CDR_LE:
-                raise ValueError("not little-endian CDR")
-            sec, nsec = _I32U32.unpack_from(raw, 4)
-            (flen,) = _U32.unpack_from(raw, 12)
-            o = (16 + flen + 3) & ~3
-            (clen,) = _U32.unpack_from(raw, o)
+        stamp, o = _header(raw, self.cdr)
+        (clen,) = _U32.unpack_from(raw, o)
+        if self.cdr:  # the doubles align to 8 relative to the data after the encapsulation
             o = ((o + 4 + clen - 4 + 7) & ~7) + 4
         else:
-            _, sec, nsec, flen = _ROS1_HEADER.unpack_from(raw, 0)
-            o = 16 + flen
-            (clen,) = _U32.unpack_from(raw, o)
             o += 4 + clen
         end = o + 85 * 8  # pose 7 + covariance 36 + twist 6 + covariance 36
         if not 0 <= len(raw) - end < (4 if self.cdr else 1):
@@ -247,7 +245,7 @@ class OdometryDecoder:
         self._offset = o
         flat = np.frombuffer(raw, dtype="<f8", count=85, offset=o)
         values = np.concatenate([flat[0:7], flat[43:49]])
-        return OdometrySample(sec * 1_000_000_000 + nsec, values)
+        return OdometrySample(stamp, values)
 
     def _slow(self, raw: bytes) -> OdometrySample:
         msg = _deserialize(self._typestore, raw, self._msgtype, self.cdr)
