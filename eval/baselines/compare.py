@@ -15,9 +15,9 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from trajcheck.core.files import atomic_write, write_text_atomic
-from trajcheck.core.jsonio import to_json
+from trajcheck.core.files import atomic_write
 from trajcheck.eval.baselines.calibrated import CalibratedBaseline, run_arrays
+from trajcheck.eval.engines.scores import META_FILE, RUNS_FILE, SAMPLES_DIR, write_meta
 from trajcheck.eval.report.metrics import RunTruth
 
 __all__ = [
@@ -28,6 +28,7 @@ __all__ = [
     "dose_response",
     "dose_response_markdown",
     "run_baseline",
+    "write_frame",
     "write_scores",
 ]
 
@@ -86,23 +87,24 @@ def write_scores(path: str | Path, samples: pd.DataFrame, runs: pd.DataFrame, **
     """Write frames as a SCORES folder (so `trajcheck report` reads a baseline's results).
 
     samples / runs: the SCORES tables (`CalibratedBaseline.score`); meta: SCORES/meta.json's
-    fields (strings, numbers, paths). Each file is replaced atomically (`core.files`), and
+    fields (strings, numbers, paths). Each file is replaced atomically (`engines.scores`), and
     meta.json, the record of what the folder holds, is removed first and written last, so a
     crash half way never leaves a record over tables it does not describe.
     """
     path = Path(path)
-    (path / "meta.json").unlink(missing_ok=True)
-    (path / "samples").mkdir(parents=True, exist_ok=True)
-    for old in (path / "samples").glob("*.parquet"):
+    (path / META_FILE).unlink(missing_ok=True)
+    (path / SAMPLES_DIR).mkdir(parents=True, exist_ok=True)
+    for old in (path / SAMPLES_DIR).glob("*.parquet"):
         old.unlink()
-    _write_parquet(samples, path / "samples" / "part-0.parquet")
-    _write_parquet(runs, path / "runs.parquet")
-    write_text_atomic(path / "meta.json", to_json(meta, indent=2))
+    write_frame(samples, path / SAMPLES_DIR / "part-0.parquet")
+    write_frame(runs, path / RUNS_FILE)
+    write_meta(path, meta)
     return path
 
 
-def _write_parquet(frame: pd.DataFrame, path: Path) -> None:
-    atomic_write(path, lambda tmp: frame.to_parquet(tmp, index=False))
+def write_frame(frame: pd.DataFrame, path: Path) -> Path:
+    """Write `frame` as the Parquet file `path` (no index), atomically (`core.files`)."""
+    return atomic_write(path, lambda tmp: frame.to_parquet(tmp, index=False))
 
 
 def compare_scores(

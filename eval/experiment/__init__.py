@@ -11,7 +11,12 @@ Every name `trajcheck.eval.experiment` had when it was one module is importable 
 
 from __future__ import annotations
 
-from trajcheck.eval.experiment.compare import BASELINE_CODE, ComparisonResult, run_compare
+from trajcheck.eval.experiment.compare import (
+    BASELINE_CODE,
+    DOSE_RUNS_FILE,
+    ComparisonResult,
+    run_compare,
+)
 from trajcheck.eval.experiment.demo import (
     DemoResult,
     demo_tables,
@@ -53,6 +58,7 @@ from trajcheck.eval.experiment.recipe import (
 
 __all__ = [
     "BASELINE_CODE",
+    "DOSE_RUNS_FILE",
     "FORMATS",
     "MODEL_CODE",
     "ROLES",

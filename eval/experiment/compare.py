@@ -16,14 +16,14 @@ from __future__ import annotations
 import json
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
-from functools import partial
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import pandas as pd
 
-from trajcheck.core.files import atomic_write, write_text_atomic
+from trajcheck.core.files import write_text_atomic
 from trajcheck.core.jsonio import to_json
+from trajcheck.eval.engines.scores import META_FILE, RUNS_FILE
 from trajcheck.eval.experiment.pipeline import (
     ExperimentResult,
     ProgressStep,
@@ -46,12 +46,15 @@ if TYPE_CHECKING:
     from trajcheck.eval.report import Scores
     from trajcheck.ingest import Lake
 
-__all__ = ["BASELINE_CODE", "ComparisonResult", "run_compare"]
+__all__ = ["BASELINE_CODE", "DOSE_RUNS_FILE", "ComparisonResult", "run_compare"]
 
 #: Modules whose code decides a baseline's results: a change in any of them means a rerun.
 BASELINE_CODE = tuple(
     f"trajcheck.eval.baselines.{m}" for m in ("methods", "calibrated", "resample")
 )
+
+#: A baseline's runs frame of the dose runs, beside its SCORES files in WORK/compare/<method>/.
+DOSE_RUNS_FILE = "dose_runs.parquet"
 
 #: A dose-response run's (fault kind, level), by run_id.
 DoseLevels = dict[str, tuple[str, float]]
@@ -180,7 +183,12 @@ def _baseline(
 ) -> tuple[Scores, pd.DataFrame]:
     """One baseline's SCORES in `out` (run now, or reused when its inputs are unchanged) and
     its runs frame of the dose runs `dose_ids` (empty without them)."""
-    from trajcheck.eval.baselines.compare import CALIBRATION_PARAMS, run_baseline, write_scores
+    from trajcheck.eval.baselines.compare import (
+        CALIBRATION_PARAMS,
+        run_baseline,
+        write_frame,
+        write_scores,
+    )
     from trajcheck.eval.report import read_scores
     from trajcheck.ingest import Lake
 
@@ -192,7 +200,7 @@ def _baseline(
     )
     dose_verdicts = _cached_baseline(out, key, bool(dose_ids))
     if dose_verdicts is None:
-        (out / "meta.json").unlink(missing_ok=True)  # the record goes last: a crash redoes it
+        (out / META_FILE).unlink(missing_ok=True)  # the record goes last: a crash redoes it
         base, samples, runs = run_baseline(
             method,
             train_lake,
@@ -207,7 +215,7 @@ def _baseline(
         if dose_ids:
             dose_lake = Lake(exp.work / "lakes" / "dose")
             dose_verdicts = _score_more(base, dose_lake, dose_ids, detector.channels_)
-            atomic_write(out / "dose_runs.parquet", partial(dose_verdicts.to_parquet, index=False))
+            write_frame(dose_verdicts, out / DOSE_RUNS_FILE)
         write_scores(out, samples, runs, lake=str(exp.test_lake), method=method, inputs=key)
     return read_scores(out), dose_verdicts
 
@@ -246,14 +254,16 @@ def _cached_baseline(path: Path, key: str, dose: bool) -> pd.DataFrame | None:
     """The dose verdicts of a baseline already run with these inputs (empty frame without
     dose runs), or None when it must run again."""
     try:
-        meta = json.loads((path / "meta.json").read_text())
+        meta = json.loads((path / META_FILE).read_text())
     except (OSError, json.JSONDecodeError):
         return None
-    if meta.get("inputs") != key or not (path / "runs.parquet").is_file():
+    if not isinstance(meta, dict) or meta.get("inputs") != key:
+        return None
+    if not (path / RUNS_FILE).is_file():
         return None
     if not dose:
         return pd.DataFrame()
-    dose_file = path / "dose_runs.parquet"
+    dose_file = path / DOSE_RUNS_FILE
     return pd.read_parquet(dose_file) if dose_file.is_file() else None
 
 

@@ -359,6 +359,7 @@ def score_into(
     are skipped); records lake and model in SCORES/meta.json for `trajcheck report`. Returns
     how many runs it scored now."""
     from trajcheck.eval.engines.local import score_lake
+    from trajcheck.eval.engines.scores import write_meta
 
     bar = ProgressStep(progress, label)
     report = score_lake(
@@ -367,7 +368,7 @@ def score_into(
     n = len(report.scored) + len(report.skipped)
     bar.update(n, n)
     meta = {"lake": str(lake_path), "model": None if model_path is None else str(model_path)}
-    write_text_atomic(scores_path / "meta.json", to_json(meta, indent=2))
+    write_meta(scores_path, meta)
     return len(report.scored)
 
 
