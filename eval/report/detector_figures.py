@@ -102,6 +102,7 @@ class DetectorFigures:
         self.train_lake = train_lake if isinstance(train_lake, Lake) else Lake(train_lake)
 
     def _member(self, channel: str) -> tuple[int, int, int] | None:
+        """(channel index, group g, slot i in the group) of a modelled channel, else None."""
         det = self.detector
         if channel not in det.channels_:
             return None
@@ -114,6 +115,7 @@ class DetectorFigures:
         return ci, int(hits[0, 0]), int(hits[0, 1])
 
     def _model(self, ci: int, g: int, i: int) -> tuple[np.ndarray, ...]:
+        """(s, curve, band low, band high), each (K,) on the grid, in the channel's units."""
         det = self.detector
         curve = det.curve_
         K = curve.value.shape[0]

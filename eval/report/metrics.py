@@ -340,6 +340,7 @@ class _Evaluation:
         truth: Mapping[str, RunTruth],
         boot: Mapping[str, float],
     ) -> _Evaluation:
+        """The arrays of `runs` (the rows with truth) and their rows of `samples`."""
         ids = runs["run_id"].tolist()
         index = {r: i for i, r in enumerate(ids)}
         samples = samples[samples["run_id"].isin(ids)]
@@ -369,6 +370,7 @@ class _Evaluation:
 
     @property
     def n_runs(self) -> int:
+        """R, the number of runs evaluated."""
         return len(self.ids)
 
     @property
