@@ -96,26 +96,31 @@ class Detector:
     def __init__(
         self,
         *,
+        # the model curve (`trajcheck.model.fit_runs`)
         order: int = 2,
         rho: str | float = "auto",
         knots: str | int = "auto",
         max_offset_s: float = 0.6,
         time_scale: bool = False,
+        # the normal projection
         window_s: float = 0.3,
         time_scale_c: str | float = "auto",
         n_grid: int = 21,
         curve_dt: float = 0.002,
+        # the local residual distribution and the sample score
         stats_dt: float = 0.01,
         bandwidth_s: float = 0.05,
         shrinkage: float = 0.1,
         floor_fraction: float = 0.1,
         sample_alpha: float = 0.01,
         min_runs: str | int = "auto",
+        # the run decision and its calibration
         false_alarm_rate: float = 0.05,
         loo_margin: float = 1.5,
         smooth_s: float = 0.2,
         cap: float = 10.0,
         min_known_fraction: float = 0.5,
+        # not recorded in the model file
         device: str | torch.device | None = None,
         fitter: Callable[..., Any] | None = None,
     ) -> None:

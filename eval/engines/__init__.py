@@ -1,6 +1,7 @@
 """Scoring engines: the SCORES contract once, and the local and Ray engines on top of it.
 
 scores   the SCORES folder: file names, schema, atomic writes, the scoring plan, commit, read
+         (its helpers: lake selection, compatibility and column checks, samples_file)
 local    fit a detector from a lake; score a lake run by run on this machine
 ray      score a lake on Ray (the optional extra `trajcheck[ray]`), the same files
 """
@@ -32,17 +33,12 @@ from trajcheck.eval.engines.scores import (
     ScoreReport,
     Scores,
     ScoringPlan,
-    as_lake,
-    check_compatible,
-    check_tables,
     commit_runs,
     plan_scoring,
     prepare_scoring,
     read_meta,
     read_runs,
     read_scores_folder,
-    samples_file,
-    select_runs,
     write_atomic,
     write_meta,
     write_samples,
@@ -66,9 +62,6 @@ __all__ = [
     "ScoreRuns",
     "Scores",
     "ScoringPlan",
-    "as_lake",
-    "check_compatible",
-    "check_tables",
     "commit_runs",
     "fit_lake",
     "import_ray",
@@ -80,10 +73,8 @@ __all__ = [
     "read_runs",
     "read_scores",
     "read_scores_folder",
-    "samples_file",
     "score_lake",
     "score_lake_ray",
-    "select_runs",
     "write_atomic",
     "write_meta",
     "write_samples",

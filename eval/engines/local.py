@@ -108,7 +108,7 @@ def score_lake(
     skipped unless `force`. runs.parquet is rewritten (atomically) after every `batch_runs`
     runs. progress: called as progress(run_id, done, total).
     """
-    plan = prepare_scoring(detector, lake, out, where=where, force=force)
+    plan = prepare_scoring(detector, lake, out, where, force)
     det, out, report = plan.detector, plan.out, plan.report
     table = plan.existing
     pending: list[pd.DataFrame] = []

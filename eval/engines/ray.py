@@ -293,36 +293,19 @@ class ScoreRuns:
 # -- scoring ---------------------------------------------------------------------------------
 
 
-def _user_error(err: BaseException) -> BaseException:
-    """The trajcheck error inside Ray's wrappers (RayTaskError, UserCodeException), if any."""
-    seen: set[int] = set()
-    stack: list[BaseException | None] = [err]
-    while stack:
-        e = stack.pop()
-        if e is None or id(e) in seen:
-            continue
-        seen.add(id(e))
-        # Ray re-raises a worker's exception as a class derived from both RayTaskError and the
-        # original; the plain original sits in `.cause`.
-        if isinstance(e, EvalError) and "RayTaskError" not in type(e).__name__:
-            return e
-        stack.extend([getattr(e, "cause", None), e.__cause__, e.__context__])
-    return err
-
-
 def score_lake_ray(
     detector: Detector,
     lake: Lake | str | Path,
     out: str | Path,
     *,
-    where: Mapping[str, str] | None = None,
-    force: bool = False,
     address: str | None = None,
     num_cpus: int | None = None,
     object_store_memory: int | None = None,
     actors: int | None = None,
     device: str | None = None,
     timeout_s: float | None = None,
+    where: Mapping[str, str] | None = None,
+    force: bool = False,
     batch_runs: int = 8,
     progress: Callable[[str, int, int], None] | None = None,
 ) -> ScoreReport:
@@ -334,7 +317,7 @@ def score_lake_ray(
     "cuda" where the cluster has GPUs, else "cpu"), timeout_s (the whole scoring, seconds;
     RayTimeoutError past it). The lake and `out` must be on a filesystem every node sees.
     """
-    plan = prepare_scoring(detector, lake, out, where=where, force=force)
+    plan = prepare_scoring(detector, lake, out, where, force)
     det, lake, out, report = plan.detector, plan.lake, plan.out, plan.report
     todo, sha, existing = plan.todo, plan.sha, plan.existing
     if not todo:  # nothing to do: no cluster needed
@@ -384,6 +367,23 @@ def score_lake_ray(
     report.scored.sort(key=rank.__getitem__)
     report.runs = result["table"]
     return report
+
+
+def _user_error(err: BaseException) -> BaseException:
+    """The trajcheck error inside Ray's wrappers (RayTaskError, UserCodeException), if any."""
+    seen: set[int] = set()
+    stack: list[BaseException | None] = [err]
+    while stack:
+        e = stack.pop()
+        if e is None or id(e) in seen:
+            continue
+        seen.add(id(e))
+        # Ray re-raises a worker's exception as a class derived from both RayTaskError and the
+        # original; the plain original sits in `.cause`.
+        if isinstance(e, EvalError) and "RayTaskError" not in type(e).__name__:
+            return e
+        stack.extend([getattr(e, "cause", None), e.__cause__, e.__context__])
+    return err
 
 
 def _pipeline(

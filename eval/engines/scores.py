@@ -47,9 +47,11 @@ __all__ = [
     "RUN_COLUMNS",
     "SAMPLES_DIR",
     "SAMPLE_COLUMNS",
+    "LakeLike",
     "ScoreReport",
     "Scores",
     "ScoringPlan",
+    "Selection",
     "as_lake",
     "check_compatible",
     "check_tables",
@@ -65,6 +67,11 @@ __all__ = [
     "write_meta",
     "write_samples",
 ]
+
+#: A lake, or the path of its folder.
+LakeLike = Lake | str | Path
+#: A selection of the lake's runs by column values (e.g. {"scenario": "normal"}); None = all.
+Selection = Mapping[str, str] | None
 
 SAMPLES_DIR = "samples"
 """Folder of the per-sample tables, one `<run_id>.parquet` per run."""
@@ -271,7 +278,7 @@ class ScoreReport:
     runs: pd.DataFrame = field(default_factory=pd.DataFrame)
 
 
-def as_lake(lake: Lake | str | Path) -> Lake:
+def as_lake(lake: LakeLike) -> Lake:
     """`lake` as a Lake (a path names the lake's folder)."""
     return lake if isinstance(lake, Lake) else Lake(lake)
 
@@ -368,16 +375,14 @@ class ScoringPlan:
 
 
 def prepare_scoring(
-    detector: Detector,
-    lake: Lake | str | Path,
-    out: str | Path,
-    *,
-    where: Mapping[str, str] | None = None,
-    force: bool = False,
+    detector: Detector, lake: LakeLike, out: str | Path, where: Selection, force: bool
 ) -> ScoringPlan:
-    """Every engine's first step: check `detector` is fitted, plan (`plan_scoring`) and create
-    SCORES/samples/. Raises (NotFittedError, EmptySelectionError, IncompatibleModelError,
-    MissingChannelsError) before anything is written."""
+    """Every engine's first step: check `detector` is fitted, plan (`plan_scoring`: `where`
+    selects the runs, `force` rescores runs already scored) and create SCORES/samples/.
+
+    Raises (NotFittedError, EmptySelectionError, IncompatibleModelError, MissingChannelsError)
+    before anything is written.
+    """
     det = detector.check_fitted()
     lake, out = as_lake(lake), Path(out)
     report, todo, sha, existing = plan_scoring(det, lake, out, where, force)

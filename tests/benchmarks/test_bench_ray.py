@@ -3,12 +3,12 @@
 A lake of N gait-like runs with the real channel layout (28 joints x position/velocity/effort
 + 6 CoM channels) is written in the lake's layout. In one process:
 
-- the peer: `local_engine.score_lake` over the lake, in this process with torch's default
+- the peer: `engines.local.score_lake` over the lake, in this process with torch's default
   threads, and again with torch on one thread (what each Ray actor gets);
 - Ray's start-up: `ray.init` of a local Ray on this machine's CPUs (what `--engine ray`
   without --address pays once), and the fixed cost of one pipeline (actors starting, loading
   the model), measured on a one-run selection;
-- `engine_ray.score_lake_ray` over the same lake on that warm Ray;
+- `engines.ray.score_lake_ray` over the same lake on that warm Ray;
 
 and prints the times and the ratio Ray / local (with and without the start-up). Both write
 SCORES; the benchmark checks that they are byte-identical.
@@ -20,14 +20,12 @@ TRAJCHECK_BENCH_RATE (default 1000) each run's length and rate.
 from __future__ import annotations
 
 import filecmp
-import json
+import importlib.util
 import os
 import time
 from pathlib import Path
+from types import ModuleType
 
-import numpy as np
-import pyarrow as pa
-import pyarrow.parquet as pq
 import pytest
 import torch
 
@@ -36,53 +34,31 @@ pytest.importorskip("ray", reason="the Ray engine needs the extra trajcheck[ray]
 from trajcheck.eval.detect.estimator import Detector
 from trajcheck.eval.engines.local import fit_lake, score_lake
 from trajcheck.eval.engines.ray import plan_actors, ray_session, score_lake_ray
-from trajcheck.ingest import LAKE_SCHEMA_VERSION, RUNS_SCHEMA
-from trajcheck.simulate import JOINT_NAMES
 
 N_RUNS = int(os.environ.get("TRAJCHECK_BENCH_RUNS", "100"))
 DURATION = float(os.environ.get("TRAJCHECK_BENCH_SECONDS", "10"))
 RATE = float(os.environ.get("TRAJCHECK_BENCH_RATE", "1000"))
-CHANNELS = [f"{j}.{k}" for j in JOINT_NAMES for k in ("position", "velocity", "effort")] + [
-    "com.x", "com.y", "com.z", "com.vx", "com.vy", "com.vz"
-]  # fmt: skip
 
 
-def _run_table(rng: np.random.Generator, shape: np.ndarray, t0_ns: int) -> pa.Table:
-    """One run: channel c is sum_k A[c,k] sin(2 pi k f b + P[c,k]), run-to-run variation."""
-    n = int(DURATION * RATE)
-    t = np.sort(np.arange(n) / RATE + rng.normal(0, 0.05 / RATE, n))
-    t -= t[0]
-    b = t + rng.uniform(0, 0.2)
-    k = np.arange(1, 4)
-    phase = 2 * np.pi * 0.5 * b[:, None, None] * k[None, None, :] + shape[None, :, 3:]
-    y = (1 + rng.normal(0, 0.02)) * (shape[None, :, :3] * np.sin(phase)).sum(-1)
-    y += rng.normal(0, 0.01, y.shape)
-    t_ns = t0_ns + np.round(t * 1e9).astype(np.int64)
-    cols = {"t_ns": t_ns, "t": (t_ns - t_ns[0]) * 1e-9}
-    cols.update({c: y[:, i] for i, c in enumerate(CHANNELS)})
-    return pa.table(cols)
+def _load_score_bench() -> ModuleType:
+    """test_bench_score.py, for its lake writer (the tests run with --import-mode=importlib,
+    which puts no test folder on sys.path)."""
+    path = Path(__file__).with_name("test_bench_score.py")
+    spec = importlib.util.spec_from_file_location("trajcheck_bench_score", path)
+    if spec is None or spec.loader is None:
+        raise ImportError(f"cannot load {path}")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+SCORE_BENCH = _load_score_bench()
+CHANNELS = SCORE_BENCH.CHANNELS
 
 
 def _write_lake(lake: Path, n_runs: int, scenario: str, seed: int) -> None:
-    """Runs straight in the lake's layout (ingest is not what is measured here)."""
-    rng = np.random.default_rng(seed)
-    shape = np.random.default_rng(0).uniform(0, 1, (len(CHANNELS), 6)) * [1, 0.5, 0.25, 6, 6, 6]
-    (lake / "runs").mkdir(parents=True, exist_ok=True)
-    for r in range(n_runs):
-        rid = f"b{seed}x{r:04d}"
-        part = lake / "samples" / f"run_id={rid}"
-        part.mkdir(parents=True, exist_ok=True)
-        table = _run_table(rng, shape, 1_700_000_000_000_000_000 + r * 10**12)
-        pq.write_table(table, part / "part-00000.parquet")
-        row = {name: [None] for name in RUNS_SCHEMA.names}
-        row.update(
-            run_id=[rid], robot=["atlas_like"], behavior=["walk"], scenario=[scenario],
-            channels=[json.dumps(CHANNELS)], schema_version=[LAKE_SCHEMA_VERSION],
-            source_sha256=[f"{seed}-{r}"], n_samples=[table.num_rows],
-        )  # fmt: skip
-        pq.write_table(
-            pa.Table.from_pydict(row, schema=RUNS_SCHEMA), lake / "runs" / f"{rid}.parquet"
-        )
+    """N runs of `scenario` in the lake's layout, DURATION s at RATE Hz each."""
+    SCORE_BENCH.write_lake(lake, n_runs, lambda r: scenario, seed, duration=DURATION, rate=RATE)
 
 
 def test_bench_ray_against_the_local_engine(tmp_path: Path) -> None:

@@ -17,6 +17,7 @@ import os
 import subprocess
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -39,10 +40,13 @@ CHANNELS = [f"{j}.{k}" for j in JOINT_NAMES for k in ("position", "velocity", "e
 ]  # fmt: skip
 
 
-def _run_table(rng: np.random.Generator, shape: np.ndarray, t0_ns: int) -> pa.Table:
-    """One run: channel c is sum_k A[c,k] sin(2 pi k f b + P[c,k]) with run-to-run variation."""
-    n = int(DURATION * RATE)
-    t = np.sort(np.arange(n) / RATE + rng.normal(0, 5e-5, n))
+def run_table(
+    rng: np.random.Generator, shape: np.ndarray, t0_ns: int, *, duration: float, rate: float
+) -> pa.Table:
+    """One run of `duration` s at `rate` Hz: channel c is sum_k A[c,k] sin(2 pi k f b + P[c,k])
+    with run-to-run variation (amplitude, phase, clock jitter, noise)."""
+    n = int(duration * rate)
+    t = np.sort(np.arange(n) / rate + rng.normal(0, 0.05 / rate, n))
     t -= t[0]
     b = t + rng.uniform(0, 0.2)
     amp = 1 + rng.normal(0, 0.02)
@@ -57,7 +61,19 @@ def _run_table(rng: np.random.Generator, shape: np.ndarray, t0_ns: int) -> pa.Ta
     return pa.table(cols)
 
 
-def _write_lake(lake: Path, n_runs: int, scenario_of, seed: int) -> list[str]:
+def write_lake(
+    lake: Path,
+    n_runs: int,
+    scenario_of: Callable[[int], str],
+    seed: int,
+    *,
+    duration: float = DURATION,
+    rate: float = RATE,
+) -> list[str]:
+    """Runs straight in the lake's layout (ingest is not what is measured); their run ids.
+
+    scenario_of(r): the scenario of the r-th run. Also used by test_bench_ray.py.
+    """
     rng = np.random.default_rng(seed)
     shape = np.random.default_rng(0).uniform(0, 1, (len(CHANNELS), 6)) * [1, 0.5, 0.25, 6, 6, 6]
     (lake / "runs").mkdir(parents=True, exist_ok=True)
@@ -66,7 +82,8 @@ def _write_lake(lake: Path, n_runs: int, scenario_of, seed: int) -> list[str]:
         rid = f"b{seed}x{r:04d}"
         part = lake / "samples" / f"run_id={rid}"
         part.mkdir(parents=True, exist_ok=True)
-        table = _run_table(rng, shape, 1_700_000_000_000_000_000 + r * 10**12)
+        t0_ns = 1_700_000_000_000_000_000 + r * 10**12
+        table = run_table(rng, shape, t0_ns, duration=duration, rate=rate)
         pq.write_table(table, part / "part-00000.parquet")
         row = {name: [None] for name in RUNS_SCHEMA.names}
         row.update(
@@ -84,14 +101,14 @@ def _write_lake(lake: Path, n_runs: int, scenario_of, seed: int) -> list[str]:
 @pytest.fixture(scope="module")
 def bench(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     root = tmp_path_factory.mktemp("bench")
-    _write_lake(root / "train", 6, lambda r: "normal", seed=1)
+    write_lake(root / "train", 6, lambda r: "normal", seed=1)
     t0 = time.perf_counter()
     det = fit_lake(root / "train", where={"scenario": "normal"}, device=DEVICE)
     print(f"\nfit: 6 runs x {DURATION:.0f} s at {RATE:.0f} Hz, {len(CHANNELS)} channels: "
           f"{time.perf_counter() - t0:.1f} s")  # fmt: skip
     det.save(root / "model.safetensors")
     # The first N runs are "small", all 10 N are the big lake.
-    _write_lake(root / "lake", N_RUNS, lambda r: "small" if r < N_RUNS // 10 else "big", seed=2)
+    write_lake(root / "lake", N_RUNS, lambda r: "small" if r < N_RUNS // 10 else "big", seed=2)
     return {"root": root, "lake": root / "lake", "model": root / "model.safetensors"}
 
 

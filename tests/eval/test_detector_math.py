@@ -326,7 +326,7 @@ def test_threshold_is_the_larger_of_the_lognormal_bound_and_the_margin(
     assert (draws[:, 10] > thrs).mean() < 0.06
 
 
-# -- registration and groups --------------------------------------------------------------------
+# -- alignment and groups -----------------------------------------------------------------------
 
 
 def test_registration_recovers_a_time_shift_despite_a_fault(rng: np.random.Generator) -> None:

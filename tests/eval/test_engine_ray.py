@@ -23,22 +23,17 @@ ray = pytest.importorskip(
     "ray", reason="the Ray engine needs the extra: pip install trajcheck[ray]"
 )
 
-from trajcheck.eval import engine_ray  # noqa: E402
 from trajcheck.eval.detect.estimator import Detector  # noqa: E402 (after the importorskip)
 from trajcheck.eval.detect.model_file import to_bytes  # noqa: E402
+from trajcheck.eval.engines import ray as engine_ray  # noqa: E402
 from trajcheck.eval.engines.local import fit_lake, score_lake  # noqa: E402
-from trajcheck.eval.engines.ray import (  # noqa: E402
+from trajcheck.eval.errors import (  # noqa: E402
+    DetectorFileError,
     RayConnectError,
     RayEngineError,
     RayNotInstalledError,
     RayTimeoutError,
-    ScoreRuns,
-    import_ray,
-    plan_actors,
-    ray_session,
-    score_lake_ray,
 )
-from trajcheck.eval.errors import DetectorFileError  # noqa: E402
 from trajcheck.ingest import Lake, ingest_paths  # noqa: E402
 
 # Ray Data's own deprecation notices (its DataContext copies deprecated fields).
@@ -121,23 +116,23 @@ def _run_id(lake: Lake, scenario: str) -> str:
 
 
 def test_cpu_cluster_gets_one_actor_per_cpu_leaving_one_cpu_to_the_readers() -> None:
-    plan = plan_actors({"CPU": 2.0, "memory": 1e9}, n_runs=8)
+    plan = engine_ray.plan_actors({"CPU": 2.0, "memory": 1e9}, n_runs=8)
     assert (plan.n_actors, plan.num_cpus, plan.num_gpus, plan.device) == (2, 0.5, 0.0, "cpu")
-    plan = plan_actors({"CPU": 16.0}, n_runs=100)
+    plan = engine_ray.plan_actors({"CPU": 16.0}, n_runs=100)
     assert (plan.n_actors, plan.num_cpus) == (16, 0.9375)
     # Never more actors than runs; with CPUs to spare each actor gets a whole one.
-    plan = plan_actors({"CPU": 16.0}, n_runs=3)
+    plan = engine_ray.plan_actors({"CPU": 16.0}, n_runs=3)
     assert (plan.n_actors, plan.num_cpus) == (3, 1.0)
-    assert plan_actors({"CPU": 1.0}, n_runs=5).num_cpus == 0.0
-    assert plan_actors({"CPU": 8.0}, n_runs=50, actors=3).n_actors == 3
+    assert engine_ray.plan_actors({"CPU": 1.0}, n_runs=5).num_cpus == 0.0
+    assert engine_ray.plan_actors({"CPU": 8.0}, n_runs=50, actors=3).n_actors == 3
 
 
 def test_gpu_cluster_gets_one_actor_per_gpu_on_cuda() -> None:
-    plan = plan_actors({"CPU": 32.0, "GPU": 4.0}, n_runs=100)
+    plan = engine_ray.plan_actors({"CPU": 32.0, "GPU": 4.0}, n_runs=100)
     assert (plan.n_actors, plan.num_cpus, plan.num_gpus, plan.device) == (4, 1.0, 1.0, "cuda")
-    assert plan_actors({"CPU": 32.0, "GPU": 4.0}, n_runs=2).n_actors == 2
+    assert engine_ray.plan_actors({"CPU": 32.0, "GPU": 4.0}, n_runs=2).n_actors == 2
     # device="cpu" keeps the GPUs free.
-    plan = plan_actors({"CPU": 32.0, "GPU": 4.0}, n_runs=100, device="cpu")
+    plan = engine_ray.plan_actors({"CPU": 32.0, "GPU": 4.0}, n_runs=100, device="cpu")
     assert (plan.num_gpus, plan.device, plan.n_actors) == (0.0, "cpu", 32)
 
 
@@ -145,27 +140,33 @@ def test_gpu_requests_the_cluster_cannot_meet_fail_instead_of_waiting() -> None:
     with pytest.raises(
         RayEngineError, match=r"device 'cuda' asked for, but the Ray cluster has no"
     ):
-        plan_actors({"CPU": 8.0}, n_runs=4, device="cuda")
+        engine_ray.plan_actors({"CPU": 8.0}, n_runs=4, device="cuda")
     with pytest.raises(RayEngineError, match=r"3 GPU actors asked for, but the Ray cluster has 2"):
-        plan_actors({"CPU": 8.0, "GPU": 2.0}, n_runs=4, actors=3)
+        engine_ray.plan_actors({"CPU": 8.0, "GPU": 2.0}, n_runs=4, actors=3)
+
+
+def test_the_old_module_path_is_the_ray_engine() -> None:
+    from trajcheck.eval import engine_ray as old
+
+    assert old is engine_ray
 
 
 def test_without_ray_the_engine_says_how_to_install_it(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setitem(sys.modules, "ray", None)  # what `import ray` sees without the extra
     with pytest.raises(RayNotInstalledError, match=r'pip install "trajcheck\[ray\]"'):
-        import_ray()
+        engine_ray.import_ray()
 
 
 def test_no_cluster_at_the_address_fails_at_once() -> None:
     with (
         pytest.raises(RayConnectError, match=r"no Ray cluster answers at '127.0.0.1:1'"),
-        ray_session("127.0.0.1:1"),
+        engine_ray.ray_session("127.0.0.1:1"),
     ):
         pass
 
 
 def test_a_worker_with_another_model_refuses_to_score(tmp_path: Path, detector: Detector) -> None:
-    actor = ScoreRuns(to_bytes(detector), "0" * 64, "cpu", str(tmp_path))
+    actor = engine_ray.ScoreRuns(to_bytes(detector), "0" * 64, "cpu", str(tmp_path))
     with pytest.raises(RayEngineError, match=r"the model loaded on a Ray worker has hash"):
         actor.detector  # noqa: B018 (loading is the point)
 
@@ -175,7 +176,7 @@ def test_a_worker_with_another_model_refuses_to_score(tmp_path: Path, detector: 
 
 @pytest.fixture(scope="module")
 def local_ray() -> Iterator[None]:
-    with ray_session(num_cpus=2, object_store_memory=OBJECT_STORE):
+    with engine_ray.ray_session(num_cpus=2, object_store_memory=OBJECT_STORE):
         yield
 
 
@@ -187,7 +188,7 @@ def both(
     root = tmp_path_factory.mktemp("scores")
     local = score_lake(detector, lake, root / "local")
     calls: list[tuple[str, int, int]] = []
-    on_ray = score_lake_ray(
+    on_ray = engine_ray.score_lake_ray(
         detector,
         lake,
         root / "ray",
@@ -223,7 +224,7 @@ def test_a_rerun_skips_the_runs_scored_by_the_same_model(
 ) -> None:
     out = tmp_path / "scores"
     shutil.copytree(both["root"] / "ray", out)
-    again = score_lake_ray(detector, lake, out, timeout_s=TIMEOUT_S)  # needs no pipeline
+    again = engine_ray.score_lake_ray(detector, lake, out, timeout_s=TIMEOUT_S)  # needs no pipeline
     assert (again.scored, again.skipped) == ([], lake.run_ids())
     assert filecmp.cmp(out / "runs.parquet", both["root"] / "local" / "runs.parquet", False)
 
@@ -234,7 +235,7 @@ def test_errors_raised_on_workers_come_back_as_trajcheck_errors(
     # The actors get a model file they cannot read: its error crosses Ray as itself.
     monkeypatch.setattr(engine_ray, "to_bytes", lambda det: b"not a model")
     with pytest.raises(DetectorFileError, match=r"model\.safetensors: not a safetensors file"):
-        score_lake_ray(
+        engine_ray.score_lake_ray(
             detector, lake, tmp_path / "scores", where={"scenario": "knee"}, timeout_s=TIMEOUT_S
         )
 
@@ -248,7 +249,9 @@ def test_past_the_timeout_it_raises_and_keeps_what_was_committed(
     knee = out / "samples" / f"{_run_id(lake, 'knee')}.parquet"
     knee.unlink()
     with pytest.raises(RayTimeoutError, match=r"did not finish within 0\.01 s") as info:
-        score_lake_ray(detector, lake, out, where={"scenario": "knee"}, force=True, timeout_s=0.01)
+        engine_ray.score_lake_ray(
+            detector, lake, out, where={"scenario": "knee"}, force=True, timeout_s=0.01
+        )
     # On a Ray it did not start, the engine leaves the pipeline to end on its own.
     running = info.value.running
     assert running is not None
