@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 import scipy.signal
 
+from trajcheck.core.files import atomic_write
 from trajcheck.core.robot import urdf_text
 from trajcheck.simulate import world
 from trajcheck.simulate.bullet import pybullet
@@ -93,11 +94,13 @@ _FIELDS = ("t", "q", "qd", "base", "com", "zmp", "stance", "swing", "feet", "ste
 
 
 def _save(path: Path, nom: Nominal) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(f".{os.getpid()}.tmp.npz")
     arrays = {name: getattr(nom.plan, name) for name in _FIELDS}
-    np.savez(tmp, tau_ff=nom.tau_ff, **arrays)
-    os.replace(tmp, path)  # atomic: parallel workers never see half a file
+
+    def write(tmp: Path) -> None:
+        with tmp.open("wb") as fh:  # a file object: np.savez would append .npz to a name
+            np.savez(fh, tau_ff=nom.tau_ff, **arrays)
+
+    atomic_write(path, write)  # parallel workers never see half a file
 
 
 def _load(path: Path, params: GaitParams) -> Nominal | None:

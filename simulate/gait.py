@@ -49,17 +49,17 @@ REST_POSE = {"l_arm_shx": -1.3, "r_arm_shx": 1.3, "l_arm_elx": 0.3, "r_arm_elx":
 class GaitParams:
     """Seed-independent walk parameters (s, m). Their values key the feed-forward cache."""
 
-    steps: int = 6
-    step_length: float = 0.15
-    single_s: float = 0.7
-    double_s: float = 0.3
-    swing_height: float = 0.05
-    pelvis_height: float = 0.88
-    stand_start_s: float = 1.5
-    stand_end_s: float = 2.2
-    dt: float = 0.001
-    preview_s: float = 1.6
-    zmp_iterations: int = 2
+    steps: int = 6  # steps forward; a closing step follows
+    step_length: float = 0.15  # m
+    single_s: float = 0.7  # s on one foot per step
+    double_s: float = 0.3  # s on both feet between steps
+    swing_height: float = 0.05  # m the swing foot lifts
+    pelvis_height: float = 0.88  # m, constant through the walk
+    stand_start_s: float = 1.5  # s standing before the first step
+    stand_end_s: float = 2.2  # s standing after the closing step
+    dt: float = 0.001  # s between plan samples (the physics step)
+    preview_s: float = 1.6  # s of ZMP reference the preview controller looks ahead
+    zmp_iterations: int = 2  # passes of the multi-body ZMP correction (second preview stage)
 
     def as_dict(self) -> dict[str, float | int]:
         """The parameters as a JSON-ready dict."""

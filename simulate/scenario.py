@@ -23,15 +23,10 @@ from pathlib import Path
 from typing import Any
 
 from trajcheck.core.datasets import datasets_dir
-from trajcheck.core.toml import read_named_toml
+from trajcheck.core.robot import JOINT_NAMES, LINK_NAMES
+from trajcheck.core.toml import check_keys, parse_toml, read_named_toml
 from trajcheck.simulate.errors import ScenarioError
 from trajcheck.simulate.gait import GaitParams
-
-try:
-    import tomllib
-except ModuleNotFoundError:  # Python 3.10: the same parser, packaged as tomli
-    import tomli as tomllib
-from trajcheck.core.robot import JOINT_NAMES, LINK_NAMES
 
 __all__ = [
     "FAULT_KINDS",
@@ -146,7 +141,43 @@ def _number(where: str, key: str, value: Any, *, integer: bool = False) -> float
     return value
 
 
-def _parse_fault(where: str, table: Any, steps: int) -> Fault:
+#: Fault fields that name a part of the robot: field -> (the robot's names, an example).
+_TARGETS = {
+    "joint": (JOINT_NAMES, "l_leg_kny", "JOINT_NAMES"),
+    "link": (LINK_NAMES, "l_lleg", "LINK_NAMES"),
+}
+
+
+def _target(where: str, table: dict[str, Any], key: str) -> str:
+    """The joint or link a fault names, checked against the robot."""
+    names, example, listing = _TARGETS[key]
+    if table[key] not in names:
+        raise ScenarioError(
+            f"{where}: field '{key}' is {table[key]!r}, not a {key} of the robot "
+            f"(e.g. {example}; see trajcheck.simulate.{listing})"
+        )
+    return table[key]
+
+
+def _positive(where: str, table: dict[str, Any], key: str) -> float:
+    """Field `key` of `table` as a float that must be > 0."""
+    value = float(_number(where, key, table[key]))
+    if value <= 0:
+        raise ScenarioError(f"{where}: field '{key}' must be > 0, got {value}")
+    return value
+
+
+def _fault_value(where: str, kind: str, value: Any) -> float:
+    number = float(_number(where, "value", value))
+    if kind == "link_mass_scale" and number <= 0:
+        raise ScenarioError(f"{where}: field 'value' (mass scale) must be > 0, got {number}")
+    if kind in _NONNEGATIVE and number < 0:
+        raise ScenarioError(f"{where}: field 'value' must be >= 0 for '{kind}', got {number}")
+    return number
+
+
+def _fault_kind(where: str, table: Any) -> str:
+    """The fault's kind, once the table, its keys and its required fields are checked."""
     if not isinstance(table, dict):
         raise ScenarioError(f"{where}: must be a table ([[faults]])")
     kind = table.get("kind")
@@ -154,38 +185,22 @@ def _parse_fault(where: str, table: Any, steps: int) -> Fault:
         known = ", ".join(sorted(FAULT_KINDS))
         raise ScenarioError(f"{where}: field 'kind' is {kind!r}; expected one of: {known}")
     need, may = FAULT_KINDS[kind]
-    allowed = {"kind", "onset_s", *need, *may}
-    for key in table:
-        if key not in allowed:
-            raise ScenarioError(
-                f"{where}: field '{key}' does not apply to kind '{kind}' "
-                f"(allowed: {', '.join(sorted(allowed))})"
-            )
+    check_keys(table, {"kind", "onset_s", *need, *may}, f"{where} (kind '{kind}')", ScenarioError)
     for key in need:
         if key not in table:
             raise ScenarioError(f"{where}: kind '{kind}' needs field '{key}'")
+    return kind
+
+
+def _parse_fault(where: str, table: Any, steps: int) -> Fault:
+    kind = _fault_kind(where, table)
+    need, _ = FAULT_KINDS[kind]
     values: dict[str, Any] = {"kind": kind}
-    if "joint" in need:
-        if table["joint"] not in JOINT_NAMES:
-            raise ScenarioError(
-                f"{where}: field 'joint' is {table['joint']!r}, not a joint of the robot "
-                f"(e.g. l_leg_kny; see trajcheck.simulate.JOINT_NAMES)"
-            )
-        values["joint"] = table["joint"]
-    if "link" in need:
-        if table["link"] not in LINK_NAMES:
-            raise ScenarioError(
-                f"{where}: field 'link' is {table['link']!r}, not a link of the robot "
-                f"(e.g. l_lleg; see trajcheck.simulate.LINK_NAMES)"
-            )
-        values["link"] = table["link"]
+    for key in ("joint", "link"):
+        if key in need:
+            values[key] = _target(where, table, key)
     if "value" in need:
-        value = float(_number(where, "value", table["value"]))
-        if kind == "link_mass_scale" and value <= 0:
-            raise ScenarioError(f"{where}: field 'value' (mass scale) must be > 0, got {value}")
-        if kind in _NONNEGATIVE and value < 0:
-            raise ScenarioError(f"{where}: field 'value' must be >= 0 for '{kind}', got {value}")
-        values["value"] = value
+        values["value"] = _fault_value(where, kind, table["value"])
     onset = float(_number(where, "onset_s", table.get("onset_s", 0.0)))
     if onset < 0:
         raise ScenarioError(f"{where}: field 'onset_s' must be >= 0, got {onset}")
@@ -195,30 +210,21 @@ def _parse_fault(where: str, table: Any, steps: int) -> Fault:
         if not 1 <= step <= steps:
             raise ScenarioError(f"{where}: field 'step' must be in 1..{steps}, got {step}")
         values["step"] = step
-        for key in ("height_m", "length_m", "width_m"):
-            if key in table:
-                size = float(_number(where, key, table[key]))
-                if size <= 0:
-                    raise ScenarioError(f"{where}: field '{key}' must be > 0, got {size}")
-                values[key] = size
-    if kind == "push" and "duration_s" in table:
-        duration = float(_number(where, "duration_s", table["duration_s"]))
-        if duration <= 0:
-            raise ScenarioError(f"{where}: field 'duration_s' must be > 0, got {duration}")
-        values["duration_s"] = duration
+    # The optional sizes and durations: > 0 where given (check_keys kept them to their kind).
+    for key in ("height_m", "length_m", "width_m", "duration_s"):
+        if key in table:
+            values[key] = _positive(where, table, key)
     return Fault(**values)
 
 
 def _parse_recording(where: str, table: Any) -> RecordingOptions:
     if not isinstance(table, dict):
         raise ScenarioError(f"{where}: [recording] must be a table")
-    known = {f.name: f for f in fields(RecordingOptions)}
+    check_keys(
+        table, (f.name for f in fields(RecordingOptions)), f"{where}: [recording]", ScenarioError
+    )
     values: dict[str, Any] = {}
     for key, value in table.items():
-        if key not in known:
-            raise ScenarioError(
-                f"{where}: field 'recording.{key}' is unknown (known: {', '.join(sorted(known))})"
-            )
         default = getattr(RecordingOptions(), key)
         if isinstance(default, bool):
             if not isinstance(value, bool):
@@ -254,12 +260,9 @@ GAIT_KEYS = (
 def _parse_gait(where: str, table: Any) -> tuple[tuple[str, float], ...]:
     if not isinstance(table, dict):
         raise ScenarioError(f"{where}: [gait] must be a table")
+    check_keys(table, GAIT_KEYS, f"{where}: [gait]", ScenarioError)
     out = []
     for key, value in table.items():
-        if key not in GAIT_KEYS:
-            raise ScenarioError(
-                f"{where}: field 'gait.{key}' is unknown (known: {', '.join(GAIT_KEYS)})"
-            )
         number = float(_number(where, f"gait.{key}", value))
         low = 0.0 if key in ("step_length", "swing_height") else 0.1
         if not low <= number <= 5.0:
@@ -268,18 +271,14 @@ def _parse_gait(where: str, table: Any) -> tuple[tuple[str, float], ...]:
     return tuple(sorted(out))
 
 
+#: Top-level keys of a scenario file.
+SCENARIO_KEYS = ("name", "behavior", "steps", "faults", "recording", "gait", "description")
+
+
 def parse_scenario(text: str, source: str = "<string>") -> Scenario:
     """Parse and validate scenario TOML `text`; `source` names it in errors."""
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as err:
-        raise ScenarioError(f"{source}: not valid TOML: {err}") from err
-    allowed = {"name", "behavior", "steps", "faults", "recording", "gait", "description"}
-    for key in data:
-        if key not in allowed:
-            raise ScenarioError(
-                f"{source}: field '{key}' is unknown (known: {', '.join(sorted(allowed))})"
-            )
+    data = parse_toml(text, source, ScenarioError)
+    check_keys(data, SCENARIO_KEYS, source, ScenarioError)
     name = data.get("name")
     if not isinstance(name, str) or not name:
         raise ScenarioError(f"{source}: field 'name' must be a non-empty string")

@@ -6,12 +6,13 @@ can live in one process and a process pool needs nothing but 'spawn'.
 
 from __future__ import annotations
 
-import os
 import tempfile
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
+from trajcheck.core.files import write_text_atomic
 from trajcheck.core.robot import BASE_JOINT_NAMES, JOINT_NAMES, LINK_NAMES, urdf_text
 from trajcheck.simulate.bullet import direct_client, pybullet
 
@@ -51,15 +52,15 @@ class World:
         self.ground = c.createMultiBody(0.0, plane)
         c.changeDynamics(self.ground, -1, lateralFriction=FOOT_FRICTION)
         self.pelvis_height = pelvis_height
-        fd, path = tempfile.mkstemp(suffix=".urdf", prefix="trajcheck_")
-        try:
-            with os.fdopen(fd, "w", encoding="utf-8") as fh:
-                fh.write(urdf_text(planar_base=True, pelvis_height=pelvis_height))
-            self.robot = c.loadURDF(
-                path, useFixedBase=True, flags=pybullet.URDF_USE_INERTIA_FROM_FILE
+        # PyBullet reads the robot from a file: a private scratch folder, removed at once.
+        with tempfile.TemporaryDirectory(prefix="trajcheck_") as scratch:
+            path = write_text_atomic(
+                Path(scratch) / "robot.urdf",
+                urdf_text(planar_base=True, pelvis_height=pelvis_height),
             )
-        finally:
-            os.unlink(path)
+            self.robot = c.loadURDF(
+                str(path), useFixedBase=True, flags=pybullet.URDF_USE_INERTIA_FROM_FILE
+            )
         by_joint = {}
         by_link = {}
         for i in range(c.getNumJoints(self.robot)):

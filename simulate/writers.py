@@ -5,8 +5,8 @@ the world, twist in the child frame as REP 105 says) and /trajcheck/ground_truth
 (std_msgs/String, one message); ROS2 bags also carry the truth in their metadata
 (custom_data key `trajcheck.truth`). Parquet is one wide row per sample with the truth in the
 file's key-value metadata. Every run also gets a `<file or folder>.truth.json` sidecar.
-Everything is written next to the target first and moved into place at the end, so a failed
-write leaves nothing behind.
+Everything is written next to the target first and moved into place at the end (files through
+`trajcheck.core.files`), so a failed write leaves nothing behind.
 """
 
 from __future__ import annotations
@@ -24,6 +24,7 @@ from rosbags.rosbag2 import StoragePlugin
 from rosbags.rosbag2 import Writer as Writer2
 from rosbags.typesys import Stores, get_typestore
 
+from trajcheck.core.files import atomic_write, write_text_atomic
 from trajcheck.core.robot import JOINT_NAMES
 from trajcheck.simulate.errors import RecordingError
 from trajcheck.simulate.recorder import RecordedRun
@@ -167,29 +168,40 @@ def parquet_table(rec: RecordedRun) -> pa.Table:
 def write_run(rec: RecordedRun, out_dir: str | Path, fmt: str) -> Path:
     """Write `rec` into out_dir as `fmt` (bag, mcap, db3, parquet) plus its truth sidecar.
 
-    Returns the run's path (`run_path`). An existing run of the same name is replaced.
+    Returns the run's path (`run_path`). An existing run of the same name is replaced. Files
+    (.bag, .parquet, the sidecar) are written atomically (`trajcheck.core.files`); a ROS2 bag
+    folder is written in a staging folder next to it and renamed into place.
     """
     if fmt not in FORMATS:
         raise RecordingError(f"format {fmt!r} is not one of: {', '.join(FORMATS)}")
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     final = run_path(out, rec.name, fmt)
-    staging = Path(tempfile.mkdtemp(prefix=".trajcheck-", dir=out))
+    if fmt == "bag":
+        atomic_write(final, lambda tmp: _write_ros1(rec, _fresh(tmp)))
+    elif fmt == "parquet":
+        atomic_write(final, lambda tmp: pq.write_table(parquet_table(rec), tmp, compression="zstd"))
+    else:
+        plugin = StoragePlugin.MCAP if fmt == "mcap" else StoragePlugin.SQLITE3
+        _write_ros2_folder(rec, final, plugin)
+    write_text_atomic(out / f"{final.name}.truth.json", rec.truth_json() + "\n")
+    return final
+
+
+def _fresh(path: Path) -> Path:
+    """`path` removed: the ROS1 writer refuses to write over an existing file."""
+    path.unlink()
+    return path
+
+
+def _write_ros2_folder(rec: RecordedRun, final: Path, plugin: StoragePlugin) -> None:
+    """Write the ROS2 bag folder in a staging folder beside `final`, then rename it there."""
+    staging = Path(tempfile.mkdtemp(prefix=".trajcheck-", dir=final.parent))
     try:
         tmp = staging / final.name
-        if fmt == "bag":
-            _write_ros1(rec, tmp)
-        elif fmt == "parquet":
-            pq.write_table(parquet_table(rec), tmp, compression="zstd")
-        else:
-            plugin = StoragePlugin.MCAP if fmt == "mcap" else StoragePlugin.SQLITE3
-            _write_ros2(rec, tmp, plugin)
-        sidecar = staging / f"{final.name}.truth.json"
-        sidecar.write_text(rec.truth_json() + "\n", encoding="utf-8")
+        _write_ros2(rec, tmp, plugin)
         if final.is_dir():
             shutil.rmtree(final)
         os.replace(tmp, final)
-        os.replace(sidecar, out / sidecar.name)
     finally:
         shutil.rmtree(staging, ignore_errors=True)
-    return final

@@ -66,3 +66,23 @@ def test_plan_follows_its_zmp_and_lands_on_its_footholds(make_reduced):
         assert plan.feet[end, f, 1] == pytest.approx(ANKLE_HEIGHT)
     assert plan.feet[:, :, 1].max() == pytest.approx(ANKLE_HEIGHT + p.swing_height, abs=1e-4)
     assert plan.base[-1, 0] - plan.base[0, 0] == pytest.approx(p.distance_m, abs=0.01)
+
+
+def test_the_nominal_pass_is_read_back_from_its_disk_cache(make_reduced, monkeypatch):
+    from trajcheck.simulate import feedforward
+
+    params = make_reduced("normal").gait_params()
+    first = nominal(params)
+    files = sorted(p.name for p in feedforward.cache_dir().iterdir())
+    assert any(n.startswith("nominal-") and n.endswith(".npz") for n in files)
+    assert not [n for n in files if n.endswith(".tmp")]  # written atomically, nothing left
+    nominal.cache_clear()
+
+    def no_pass(*args, **kwargs):
+        raise AssertionError("the cached pass was recomputed")
+
+    monkeypatch.setattr(feedforward, "nominal_pass", no_pass)
+    again = nominal(params)
+    np.testing.assert_array_equal(again.tau_ff, first.tau_ff)
+    np.testing.assert_array_equal(again.plan.q, first.plan.q)
+    nominal.cache_clear()

@@ -123,3 +123,20 @@ def test_a_failed_write_leaves_nothing(tmp_path, recorded, monkeypatch):
     with pytest.raises(OSError, match="disk full"):
         write_run(recorded, tmp_path, "bag")
     assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize(
+    ("fmt", "step"), [("bag", "_write_ros1"), ("mcap", "_write_ros2"), ("parquet", "parquet_table")]
+)
+def test_a_failed_rewrite_keeps_the_old_run(tmp_path, recorded, monkeypatch, fmt, step):
+    write_run(recorded, tmp_path, fmt)
+    before = _files(tmp_path)
+
+    def broken(*args):
+        raise OSError("disk full")
+
+    monkeypatch.setattr(writers_module, step, broken)
+    with pytest.raises(OSError, match="disk full"):
+        write_run(recorded, tmp_path, fmt)
+    assert _files(tmp_path) == before  # the old run and its sidecar, unchanged
+    assert {p.name for p in tmp_path.iterdir()} == {Path(k).parts[0] for k in before}
