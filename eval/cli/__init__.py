@@ -1,9 +1,11 @@
 """The `trajcheck` command: a thin typer layer over the stages' Python APIs.
 
 Each command group lives in its own module (`simulate`, `ingest`, `detect`, `report`,
-`compare`, `demo`) and only parses options, calls the API and prints.
-Library errors become one `Error: ...` line and a non-zero exit, never a traceback
-(`support`).
+`compare`, `demo`); each command is a plain function there (`detect.fit`, `ingest.ingest`, ...)
+that parses options, calls the API and prints, and can be called and tested without typer.
+Each module's `register(app)` adds its commands to `app`, wrapped in `support.user_errors`:
+library errors become one `Error: ...` line and exit status 1, never a traceback.
+Importing this package loads no stage (no torch): `trajcheck --help` starts fast.
 """
 
 from __future__ import annotations

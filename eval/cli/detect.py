@@ -7,11 +7,17 @@ from __future__ import annotations
 
 import enum
 from pathlib import Path
+from typing import TYPE_CHECKING, Annotated
 
 import typer
 
 from trajcheck.eval.cli.support import user_errors
-from trajcheck.eval.errors import DetectorFileError
+
+if TYPE_CHECKING:
+    from trajcheck.eval.detect.estimator import Detector
+    from trajcheck.eval.engines import ScoreReport
+
+__all__ = ["Engine", "fit", "fit_summary", "parse_where", "register", "score", "score_summary"]
 
 
 def parse_where(items: list[str] | None) -> dict[str, str]:
@@ -32,93 +38,130 @@ class Engine(str, enum.Enum):
     ray = "ray"
 
 
-def register(app: typer.Typer) -> None:
-    """Add the `fit` and `score` commands to `app`."""
+def fit(
+    lake: Annotated[Path, typer.Option("--lake", help="Lake folder (from `trajcheck ingest`).")],
+    out: Annotated[Path, typer.Option("--out", help="Model file to write (safetensors).")],
+    where: Annotated[
+        list[str] | None,
+        typer.Option("--where", help="COLUMN=VALUE filter on the runs table; repeatable."),
+    ] = None,
+    false_alarm_rate: Annotated[
+        float,
+        typer.Option("--false-alarm-rate", help="Share of normal runs the run rule may flag."),
+    ] = 0.05,
+    sample_alpha: Annotated[
+        float,
+        typer.Option("--sample-alpha", help="Per-sample tail probability of the threshold."),
+    ] = 0.01,
+    window: Annotated[float, typer.Option("--window", help="Projection window, seconds.")] = 0.3,
+    device: Annotated[
+        str | None, typer.Option("--device", help="torch device (default: cuda if any).")
+    ] = None,
+) -> None:
+    """Fit the detector of a behaviour from normal runs in the lake.
+    \f
 
-    @app.command("fit")
-    @user_errors
-    def fit(
-        lake: Path = typer.Option(..., "--lake", help="Lake folder (from `trajcheck ingest`)."),
-        out: Path = typer.Option(..., "--out", help="Model file to write (safetensors)."),
-        where: list[str] = typer.Option(
-            None, "--where", help="COLUMN=VALUE filter on the runs table; repeatable."
-        ),
-        false_alarm_rate: float = typer.Option(
-            0.05, "--false-alarm-rate", help="Share of normal runs the run rule may flag."
-        ),
-        sample_alpha: float = typer.Option(
-            0.01, "--sample-alpha", help="Per-sample tail probability of the threshold."
-        ),
-        window: float = typer.Option(0.3, "--window", help="Projection window, seconds."),
-        device: str = typer.Option(None, "--device", help="torch device (default: cuda if any)."),
-    ) -> None:
-        """Fit the detector of a behaviour from normal runs in the lake."""
-        from trajcheck.eval.engines.local import fit_lake
+    Writes the detector file `out` and prints `fit_summary`. A bad `--where` raises
+    `typer.BadParameter`; bad training data raises the eval stage's error (`EvalError`),
+    which `trajcheck` turns into `Error: ...` and exit status 1.
+    """
+    from trajcheck.eval.engines.local import fit_lake
 
-        det = fit_lake(
-            lake,
-            where=parse_where(where),
-            out=out,
-            false_alarm_rate=false_alarm_rate,
-            sample_alpha=sample_alpha,
-            window_s=window,
-            device=device,
-        )
-        typer.echo(
-            f"fitted on {det.n_runs_} runs, {len(det.channels_)} channels "
-            f"({len(det.groups_)} groups); run thresholds {det.thresholds_[0]:.4g} (window), "
-            f"{det.thresholds_[1]:.4g} (whole run); wrote {out}"
-        )
+    det = fit_lake(
+        lake,
+        where=parse_where(where),
+        out=out,
+        false_alarm_rate=false_alarm_rate,
+        sample_alpha=sample_alpha,
+        window_s=window,
+        device=device,
+    )
+    typer.echo(fit_summary(det, out))
 
-    @app.command("score")
-    @user_errors
-    def score(
-        model: Path = typer.Option(..., "--model", help="Model file from `trajcheck fit`."),
-        lake: Path = typer.Option(..., "--lake", help="Lake folder to score."),
-        out: Path = typer.Option(..., "--out", help="SCORES folder (samples/ and runs.parquet)."),
-        where: list[str] = typer.Option(
-            None, "--where", help="COLUMN=VALUE filter on the runs table; repeatable."
-        ),
-        force: bool = typer.Option(False, "--force", help="Rescore runs already scored."),
-        device: str = typer.Option(None, "--device", help="torch device (default: cuda if any)."),
-        engine: Engine = typer.Option(
-            Engine.local, "--engine", help="local (this process) or ray (Ray Data; trajcheck[ray])."
-        ),
-        address: str = typer.Option(
-            None,
+
+def fit_summary(det: Detector, out: Path) -> str:
+    """`trajcheck fit`'s one line: runs, channels, groups, the two run thresholds, the file."""
+    return (
+        f"fitted on {det.n_runs_} runs, {len(det.channels_)} channels "
+        f"({len(det.groups_)} groups); run thresholds {det.thresholds_[0]:.4g} (window), "
+        f"{det.thresholds_[1]:.4g} (whole run); wrote {out}"
+    )
+
+
+def score(
+    model: Annotated[Path, typer.Option("--model", help="Model file from `trajcheck fit`.")],
+    lake: Annotated[Path, typer.Option("--lake", help="Lake folder to score.")],
+    out: Annotated[Path, typer.Option("--out", help="SCORES folder (samples/ and runs.parquet).")],
+    where: Annotated[
+        list[str] | None,
+        typer.Option("--where", help="COLUMN=VALUE filter on the runs table; repeatable."),
+    ] = None,
+    force: Annotated[bool, typer.Option("--force", help="Rescore runs already scored.")] = False,
+    device: Annotated[
+        str | None, typer.Option("--device", help="torch device (default: cuda if any).")
+    ] = None,
+    engine: Annotated[
+        Engine,
+        typer.Option("--engine", help="local (this process) or ray (Ray Data; trajcheck[ray])."),
+    ] = Engine.local,
+    address: Annotated[
+        str | None,
+        typer.Option(
             "--address",
             help="Ray cluster to join (auto, HOST:PORT, ray://HOST:PORT); default: a local Ray.",
         ),
-    ) -> None:
-        """Score runs in the lake against a fitted detector."""
-        from trajcheck.eval.detect.estimator import Detector
-        from trajcheck.eval.engines.local import score_lake
+    ] = None,
+) -> None:
+    """Score runs in the lake against a fitted detector.
+    \f
 
-        if address is not None and engine is not Engine.ray:
-            raise typer.BadParameter("--address needs --engine ray", param_hint="--address")
-        if not model.is_file():
-            raise DetectorFileError(f"{model}: no such model file")
-        if engine is Engine.ray:
-            from trajcheck.eval.engines.ray import score_lake_ray
+    Writes the SCORES folder `out` and prints `score_summary`. `--address` without
+    `--engine ray` or a bad `--where` raises `typer.BadParameter`; a missing model file
+    raises `DetectorFileError` (an `EvalError`, which `trajcheck` turns into `Error: ...`).
+    """
+    from trajcheck.eval.detect.estimator import Detector
+    from trajcheck.eval.engines.local import score_lake
+    from trajcheck.eval.errors import DetectorFileError
 
-            # The driver only plans and merges: the model's tensors stay off its GPU.
-            det = Detector.load(model, device="cpu")
-            report = score_lake_ray(
-                det,
-                lake,
-                out,
-                where=parse_where(where),
-                force=force,
-                address=address,
-                device=device,
-            )
-        else:
-            det = Detector.load(model, device=device)
-            report = score_lake(det, lake, out, where=parse_where(where), force=force)
-        rows = report.runs[report.runs["run_id"].isin(report.scored + report.skipped)]
-        counts = rows["verdict"].value_counts().to_dict()
-        summary = ", ".join(f"{counts[k]} {k}" for k in sorted(counts))
-        typer.echo(
-            f"scored {len(report.scored)} runs, skipped {len(report.skipped)} already scored; "
-            f"{summary or 'no runs'}; wrote {out}"
+    if address is not None and engine is not Engine.ray:
+        raise typer.BadParameter("--address needs --engine ray", param_hint="--address")
+    if not model.is_file():
+        raise DetectorFileError(f"{model}: no such model file")
+    if engine is Engine.ray:
+        from trajcheck.eval.engines.ray import score_lake_ray
+
+        # The driver only plans and merges: the model's tensors stay off its GPU.
+        det = Detector.load(model, device="cpu")
+        report = score_lake_ray(
+            det,
+            lake,
+            out,
+            where=parse_where(where),
+            force=force,
+            address=address,
+            device=device,
         )
+    else:
+        det = Detector.load(model, device=device)
+        report = score_lake(det, lake, out, where=parse_where(where), force=force)
+    typer.echo(score_summary(report, out))
+
+
+def score_summary(report: ScoreReport, out: Path) -> str:
+    """`trajcheck score`'s one line: runs scored and skipped, their verdict counts, the folder.
+
+    The counts are over the runs this call scored or skipped, verdicts in alphabetical order.
+    """
+    rows = report.runs[report.runs["run_id"].isin(report.scored + report.skipped)]
+    counts = rows["verdict"].value_counts().to_dict()
+    summary = ", ".join(f"{counts[k]} {k}" for k in sorted(counts))
+    return (
+        f"scored {len(report.scored)} runs, skipped {len(report.skipped)} already scored; "
+        f"{summary or 'no runs'}; wrote {out}"
+    )
+
+
+def register(app: typer.Typer) -> None:
+    """Add the `fit` and `score` commands to `app`."""
+    app.command("fit")(user_errors(fit))
+    app.command("score")(user_errors(score))
