@@ -93,7 +93,7 @@ class JointStateDecoder:
         """Decode one serialized message; DecodeError when neither path can."""
         raw = bytes(raw)
         try:
-            return self._fast_cdr(raw) if self.cdr else self._fast_ros1(raw)
+            return self._fast(raw)
         except (struct.error, IndexError, ValueError, UnicodeDecodeError):
             self.fallbacks += 1
             return self._slow(raw)
@@ -160,25 +160,15 @@ class JointStateDecoder:
             raise ValueError("array runs past the message")
         return raw[o:end], end
 
-    def _fast_ros1(self, raw: bytes) -> JointStateSample:
-        stamp, o = _header(raw, cdr=False)
+    def _fast(self, raw: bytes) -> JointStateSample:
+        cdr = self.cdr
+        stamp, o = _header(raw, cdr)
         (n,) = _U32.unpack_from(raw, o)
-        nid, o = self._names(raw, o + 4, n, pad4=False)
-        pos, o = self._array(raw, o, n, cdr=False)
-        vel, o = self._array(raw, o, n, cdr=False)
-        eff, o = self._array(raw, o, n, cdr=False)
-        if o != len(raw):
-            raise ValueError("trailing bytes")
-        return JointStateSample(stamp, nid, pos, vel, eff)
-
-    def _fast_cdr(self, raw: bytes) -> JointStateSample:
-        stamp, o = _header(raw, cdr=True)
-        (n,) = _U32.unpack_from(raw, o)
-        nid, o = self._names(raw, o + 4, n, pad4=True)
-        pos, o = self._array(raw, o, n, cdr=True)
-        vel, o = self._array(raw, o, n, cdr=True)
-        eff, o = self._array(raw, o, n, cdr=True)
-        if not 0 <= len(raw) - o < 4:  # CDR may pad the end to 4 bytes
+        nid, o = self._names(raw, o + 4, n, pad4=cdr)
+        pos, o = self._array(raw, o, n, cdr)
+        vel, o = self._array(raw, o, n, cdr)
+        eff, o = self._array(raw, o, n, cdr)
+        if not 0 <= len(raw) - o < (4 if cdr else 1):  # CDR may pad the end to 4 bytes
             raise ValueError("trailing bytes")
         return JointStateSample(stamp, nid, pos, vel, eff)
 

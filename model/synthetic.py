@@ -45,6 +45,23 @@ class SyntheticRuns:
         """Noise-free channels at model times s (P,) -> (P, C)."""
         return gait_signal(s, self.phases)
 
+    def pooled(self, min_gap_s: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Every run's samples on the true model time, sorted: s (N,) seconds, Y (N, C).
+
+        min_gap_s: drop each sample that follows the one before it by min_gap_s or less (pooled
+        runs put samples nanoseconds apart; exact oracles such as scipy's banded solver lose
+        accuracy on such near-ties). None keeps every sample.
+        """
+        pairs = zip(self.runs, self.offsets, self.scales, strict=True)
+        s = np.concatenate([k * t + o for (t, _), o, k in pairs])
+        Y = np.concatenate([Y for _, Y in self.runs])
+        order = np.argsort(s)
+        s, Y = s[order], Y[order]
+        if min_gap_s is None:
+            return s, Y
+        keep = np.r_[True, np.diff(s) > min_gap_s]
+        return s[keep], Y[keep]
+
 
 def _smoothstep(x: np.ndarray) -> np.ndarray:
     x = np.clip(x, 0.0, 1.0)
@@ -94,25 +111,25 @@ def make_runs(
     n_runs: int = 10,
     *,
     n_channels: int = 6,
-    duration_s: float = 10.0,
+    duration_s: float = 10.0,  # of each run's clock, before truncation
     rates_hz: tuple[float, float] = (200.0, 1000.0),
-    max_offset_s: float = 0.5,
-    dropout: float = 0.3,
-    burst_samples: float = 25.0,
-    truncate_s: float = 1.0,
-    time_scale: float = 0.0,
-    jitter: float = 0.2,
+    max_offset_s: float = 0.5,  # offsets uniform in [0, max_offset_s]
+    dropout: float = 0.3,  # fraction of samples lost, in bursts
+    burst_samples: float = 25.0,  # mean burst length
+    truncate_s: float = 1.0,  # a run starts up to this late and stops up to this early
+    time_scale: float = 0.0,  # scales uniform in [1 - time_scale, 1 + time_scale]
+    jitter: float = 0.2,  # sample-time jitter, in sample periods
     restart_clock: bool = False,
     seed: int = 0,
 ) -> SyntheticRuns:
     """Make `n_runs` runs of a gait-like behaviour, each (t (N_r,) s, Y (N_r, C)).
 
-    offsets uniform in [0, max_offset_s] s (s = scale t + offset); rates uniform in rates_hz;
-    sample times jittered by `jitter` of a period; each run starts up to truncate_s late and
-    stops up to truncate_s early on its own clock; `dropout` of the samples lost in bursts of
-    ~burst_samples; scales uniform in [1 - time_scale, 1 + time_scale]. Each run keeps its own
-    clock through truncation (t = (s - offset) / scale), unless restart_clock, where t starts at
-    the run's first sample and the offsets grow by the late starts.
+    Run r has s = scale_r t + offset_r, a rate uniform in rates_hz (Hz), its sample times
+    jittered by `jitter` of a period, and starts up to truncate_s (s) late and stops up to
+    truncate_s early on its own clock; `dropout` of the samples are lost in bursts of
+    ~burst_samples. Each run keeps its own clock through truncation (t = (s - offset) / scale),
+    unless restart_clock, where t starts at the run's first sample and the offsets grow by the
+    late starts.
     """
     rng = np.random.default_rng(seed)
     phases = rng.uniform(0.0, 2.0 * np.pi, n_channels)
@@ -137,15 +154,7 @@ def make_runs(
             offsets[r] = offsets[r] + scales[r] * local[0]
             local = local - local[0]
         runs.append((local, Y))
-    return SyntheticRuns(
-        runs=runs,
-        offsets=offsets,
-        scales=scales,
-        rates_hz=rates,
-        channel_names=names,
-        noise=noise,
-        phases=phases,
-    )
+    return SyntheticRuns(runs, offsets, scales, rates, names, noise, phases)
 
 
 def irregular_times(

@@ -37,18 +37,6 @@ def _peak_rss_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0  # Linux: KiB
 
 
-def _pooled(data) -> tuple[np.ndarray, np.ndarray]:
-    pairs = zip(data.runs, data.offsets, data.scales, strict=True)
-    t = np.concatenate([k * tr + o for (tr, _), o, k in pairs])
-    Y = np.concatenate([Y for _, Y in data.runs])
-    order = np.argsort(t)
-    t, Y = t[order], Y[order]
-    # scipy needs strictly increasing times and loses accuracy on near-ties (see
-    # tests/model/test_binned.py): both sides get the samples at least 10 us apart.
-    keep = np.r_[True, np.diff(t) > 1e-5]
-    return t[keep], np.ascontiguousarray(Y[keep])
-
-
 @pytest.mark.parametrize("threads", [0, 1], ids=["default-threads", "1-thread"])
 def test_bench_model_vs_scipy(threads: int) -> None:
     # On a shared, oversubscribed machine torch's OpenMP threads can thrash (an eigh that
@@ -66,7 +54,10 @@ def _run() -> None:
     data = make_runs(
         RUNS, n_channels=CHANNELS, duration_s=SECONDS, rates_hz=(RATE, RATE), dropout=0.3, seed=11
     )
-    t, Y = _pooled(data)
+    # scipy needs strictly increasing times and loses accuracy on near-ties (see
+    # tests/model/test_binned.py): both sides get the samples at least 10 us apart.
+    t, Y = data.pooled(min_gap_s=1e-5)
+    Y = np.ascontiguousarray(Y)
     rss_start = _peak_rss_mb()
     print(f"\n{len(t)} pooled samples x {CHANNELS} channels, {torch.get_num_threads()} threads")
 

@@ -16,16 +16,10 @@ from trajcheck.model.validation import check_samples, resolve_device
 def pooled() -> tuple[np.ndarray, np.ndarray]:
     """~100k samples of 3 gait channels (position, velocity, effort) on the true model time."""
     data = make_runs(18, n_channels=3, rates_hz=(1000.0, 1000.0), seed=3)
-    pairs = zip(data.runs, data.offsets, data.scales, strict=True)
-    t = np.concatenate([k * tr + o for (tr, _), o, k in pairs])
-    Y = np.concatenate([Y for _, Y in data.runs])
-    order = np.argsort(t)
-    t, Y = t[order], Y[order]
     # Pooled runs put samples within nanoseconds of each other; scipy's banded solver loses
     # ~2e-3 std of accuracy on such near-ties (the oracle would fail, not trajcheck), so the
     # oracle data keep only samples at least 10 us apart.
-    keep = np.r_[True, np.diff(t) > 1e-5]
-    return t[keep], Y[keep]
+    return data.pooled(min_gap_s=1e-5)
 
 
 def test_100k_samples_within_1e3_std_of_scipy_exact(pooled) -> None:
