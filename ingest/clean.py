@@ -79,8 +79,3 @@ def sort_dedupe(piece: Piece, counts: Counter[str]) -> Piece:
             counts["duplicate_stamp_kept"] += len(kept) - 1
     counts["duplicates_dropped"] += int((~keep).sum())
     return piece.take(np.flatnonzero(keep))
-
-
-def as_lake_values(values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(values, null mask): every NaN (missing or nulled) becomes null in the lake."""
-    return values, np.isnan(values)

@@ -137,12 +137,6 @@ class World:
             ]
         )
 
-    def base_joints(self) -> np.ndarray:
-        """Planar base coordinates: pelvis x (m), z (m), pitch (rad)."""
-        states = self.client.getJointStates(self.robot, self.base_index)
-        x, z, pitch = (s[0] for s in states)
-        return np.array([x, z + self.pelvis_height, pitch])
-
     def link_com_positions(self) -> tuple[np.ndarray, np.ndarray]:
         """CoM of every robot link in the world (L, 3) m and their masses (L,) kg (PyBullet's)."""
         c = self.client
@@ -178,16 +172,6 @@ class World:
             pybullet.TORQUE_CONTROL,
             forces=tau.tolist(),
             physicsClientId=self._id,
-        )
-
-    def release_position_motors(self) -> None:
-        """Turn the position motors off again, keeping any friction motors."""
-        self.client.setJointMotorControlArray(
-            self.robot,
-            self.joint_index,
-            pybullet.VELOCITY_CONTROL,
-            targetVelocities=[0.0] * len(JOINT_NAMES),
-            forces=self.friction.tolist(),
         )
 
     def step(self) -> None:

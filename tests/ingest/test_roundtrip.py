@@ -75,8 +75,10 @@ def test_lake_reads_with_pandas_pyarrow_and_duckdb(tmp_path: Path) -> None:
     ingest_paths(paths, tmp_path / "lake", com=False)
     lake = Lake(tmp_path / "lake")
     df = pd.read_parquet(lake.samples_path)
-    counts = df.groupby("run_id", observed=True).size().sort_index()
-    assert counts.tolist() == [40, 41] or sorted(counts.tolist()) == [40, 41]
+    counts = df.groupby("run_id", observed=True).size()
+    runs = lake.runs().sort_values("n_samples")
+    assert runs["n_samples"].tolist() == [40, 41]
+    assert counts.to_dict() == dict(zip(runs["run_id"], runs["n_samples"], strict=True))
     table = ds.dataset(lake.samples_path, partitioning="hive").to_table()
     assert table.num_rows == 81
     assert "run_id" in table.column_names
@@ -85,7 +87,6 @@ def test_lake_reads_with_pandas_pyarrow_and_duckdb(tmp_path: Path) -> None:
         f"SELECT run_id, count(*) AS n FROM read_parquet('{glob}', hive_partitioning=true) "
         "GROUP BY run_id ORDER BY n"
     ).fetchall()
-    runs = lake.runs().sort_values("n_samples")
     assert got == list(zip(runs["run_id"], runs["n_samples"], strict=True))
     assert len(pd.read_parquet(tmp_path / "lake" / "runs")) == 2
 

@@ -47,6 +47,10 @@ def test_time_scale_is_recovered() -> None:
     # offsets relative to run 0, in run 0's time units: s = k t + o
     true = (data.offsets - data.offsets[0]) / data.scales[0]
     assert np.abs(res.offsets_ - true).max() < 0.005
+    # model_time maps each run's clock onto the model axis (run 0's clock): s = k t + o.
+    for r, (t, _) in enumerate(data.runs):
+        want = (data.scales[r] * t + data.offsets[r] - data.offsets[0]) / data.scales[0]
+        assert np.abs(res.model_time(r, t) - want).max() < 0.01
 
 
 def test_register_a_new_run_against_the_model() -> None:
@@ -56,7 +60,6 @@ def test_register_a_new_run_against_the_model() -> None:
     offset, scale = res.register(t, Y)
     assert scale == 1.0
     assert abs(offset - (data.offsets[4] - data.offsets[0])) < 0.002
-    np.testing.assert_allclose(res.model_time(0, [1.0]), [1.0])
 
 
 def test_a_run_that_never_overlaps_is_refused() -> None:

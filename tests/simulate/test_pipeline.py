@@ -18,8 +18,10 @@ runner = CliRunner()
 def test_derived_seeds_are_distinct_and_reproducible():
     seeds = [run_seed(0, k) for k in range(10)]
     assert len(set(seeds)) == 10
-    assert seeds == [run_seed(0, k) for k in range(10)]
     assert run_seed(1, 0) not in seeds
+    # Pinned: every simulated run's bytes follow from these, across versions and machines.
+    assert seeds[:3] == [2968811710, 3964924996, 3141116543]
+    assert run_seed(1, 0) == 1835504127
 
 
 def _write_reduced(tmp_path):

@@ -44,7 +44,7 @@ def test_right_side_mirrors_the_left():
 
 
 def test_mass_matches_atlas_v1():
-    # 89.2 kg without the head, about 90.7 kg with it (ATLAS.md).
+    # The first DRC Atlas model: 89.2 kg without the head, about 90.7 kg with it.
     assert total_mass() == pytest.approx(90.7, abs=0.05)
 
 
