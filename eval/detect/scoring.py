@@ -118,6 +118,52 @@ class RunScores:
 def score_run(model: ScoringModel, t: torch.Tensor, y: torch.Tensor) -> RunScores:
     """Score one run. t: (N,) seconds, sorted; y: (N, C) raw channel values, NaN = missing."""
     z = (y - model.mean) / model.scale
+    offset, tm, s, e = _align_and_project(model, t, z)
+    N, G, _ = e.shape
+    st = model.stats
+    node, inside = st.node(s)  # (N, G)
+    g_idx = torch.arange(G, device=s.device)[None, :].expand(N, G)
+    mean = st.mean[node, g_idx]  # (N, G, d)
+    u = e - mean
+    present = ~torch.isnan(u)
+    n_present = present.sum(-1)
+    d2 = _mahalanobis(st, node, g_idx, u, present, n_present)
+    n_runs = st.n_runs[node, g_idx]
+    known = _known(model, tm, inside, n_runs, n_present, g_idx)
+    # The tail probabilities are computed on the CPU (scipy), the same on every device.
+    known_np = known.cpu().numpy()
+    n_np = n_runs.cpu().numpy()
+    ratio_np = predictive_score(
+        np.where(known_np, d2.cpu().numpy(), np.nan), n_np, n_present.cpu().numpy(), model.beta
+    )
+    channel_excess = _channel_excess(model, node, g_idx, u, known_np, n_np)
+    score, label, group_label = _labels(ratio_np)
+    t_np = t.cpu().numpy()
+    stat = run_statistic(t_np, ratio_np, window_s=model.smooth_s, cap=model.cap)
+    stat_run, run_group = run_mean_statistic(ratio_np, cap=model.cap)
+    return RunScores(
+        offset_s=offset,
+        s_model=tm.cpu().numpy(),
+        group_score=ratio_np,
+        score=score,
+        label=label,
+        group_label=group_label,
+        channel_excess=channel_excess,
+        statistic=stat.value,
+        smoothed=stat.smoothed,
+        statistic_run=stat_run,
+        run_group=run_group,
+    )
+
+
+def _align_and_project(
+    model: ScoringModel, t: torch.Tensor, z: torch.Tensor
+) -> tuple[float, torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Register the run, then project every group (docs/method.md §5.7, §5.3).
+
+    z: (N, C) standardised values. Returns (offset seconds, tm (N,) model time = t + offset,
+    s (N, G) projected model time, e (N, G, d) residual about the curve).
+    """
     offset = register_offset(
         model.register_curve,
         t,
@@ -136,14 +182,20 @@ def score_run(model: ScoringModel, t: torch.Tensor, y: torch.Tensor) -> RunScore
         support=model.support,
         n_grid=model.n_grid,
     )
-    N, G, d = e.shape
-    st = model.stats
-    node, inside = st.node(s)  # (N, G)
-    g_idx = torch.arange(G, device=s.device)[None, :].expand(N, G)
-    mean = st.mean[node, g_idx]  # (N, G, d)
-    u = e - mean
-    present = ~torch.isnan(u)
-    n_present = present.sum(-1)
+    return offset, tm, s, e
+
+
+def _mahalanobis(
+    st: LocalStats,
+    node: torch.Tensor,
+    g_idx: torch.Tensor,
+    u: torch.Tensor,
+    present: torch.Tensor,
+    n_present: torch.Tensor,
+) -> torch.Tensor:
+    """(N, G) squared Mahalanobis distance of the residual u (N, G, d) about the local mean at
+    each sample's statistics node, over the present channels only (docs/method.md §5.5)."""
+    d = u.shape[-1]
     u0 = torch.where(present, u, torch.zeros_like(u))
     full = n_present == d
     d2 = torch.einsum("ngi,ngij,ngj->ng", u0, st.precision[node, g_idx], u0)
@@ -158,10 +210,24 @@ def score_run(model: ScoringModel, t: torch.Tensor, y: torch.Tensor) -> RunScore
         cov = torch.where(pair, cov, eye)
         sol = torch.linalg.solve(cov, u0[partial][..., None])[..., 0]
         d2[partial] = (u0[partial] * sol).sum(-1)
-    n_runs = st.n_runs[node, g_idx]
+    return d2
+
+
+def _known(
+    model: ScoringModel,
+    tm: torch.Tensor,
+    inside: torch.Tensor,
+    n_runs: torch.Tensor,
+    n_present: torch.Tensor,
+    g_idx: torch.Tensor,
+) -> torch.Tensor:
+    """(N, G) True where a (sample, group) can be judged (docs/method.md §5.6): the projected
+    and the registered time on the statistics grid, a channel present, enough runs at both."""
+    N, G = n_runs.shape
+    st = model.stats
     node_t, inside_t = st.node(tm[:, None].expand(N, G))
     n_runs_t = st.n_runs[node_t, g_idx]
-    known = (
+    return (
         inside
         & inside_t
         & (n_present > 0)
@@ -169,12 +235,18 @@ def score_run(model: ScoringModel, t: torch.Tensor, y: torch.Tensor) -> RunScore
         & (n_runs_t >= model.min_runs)
         & (n_runs > n_present)
     )
-    # The tail probabilities are computed on the CPU (scipy), the same on every device.
-    known_np = known.cpu().numpy()
-    n_np = n_runs.cpu().numpy()
-    ratio_np = predictive_score(
-        np.where(known_np, d2.cpu().numpy(), np.nan), n_np, n_present.cpu().numpy(), model.beta
-    )
+
+
+def _channel_excess(
+    model: ScoringModel,
+    node: torch.Tensor,
+    g_idx: torch.Tensor,
+    u: torch.Tensor,
+    known_np: np.ndarray,
+    n_np: np.ndarray,
+) -> np.ndarray:
+    """(N, C) each channel's own predictive score (d = 1) where its group is known; NaN else."""
+    st = model.stats
     sd = torch.diagonal(st.cov[node, g_idx], dim1=-2, dim2=-1).sqrt()
     zc = (u / sd).cpu().numpy()
     n3 = np.broadcast_to(n_np[..., None], zc.shape)
@@ -182,30 +254,21 @@ def score_run(model: ScoringModel, t: torch.Tensor, y: torch.Tensor) -> RunScore
         np.where(known_np[..., None], zc * zc, np.nan), n3, np.ones_like(n3), model.beta
     )
     C = model.mean.shape[0]
-    channel_excess = np.full((N, C), np.nan)
+    channel_excess = np.full((u.shape[0], C), np.nan)
     mask_np = model.mask.cpu().numpy()
     channel_excess[:, model.columns.cpu().numpy()[mask_np]] = excess[:, mask_np]
-    any_known = np.isfinite(ratio_np).any(axis=1)
-    score = np.full(N, np.nan)
-    score[any_known] = np.nanmax(ratio_np[any_known], axis=1)
-    group_label = np.where(np.isfinite(ratio_np), (ratio_np > 1.0).astype(np.int8), 2)
+    return channel_excess
+
+
+def _labels(ratio: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Sample score (N,) = max over known groups; label (N,) and group label (N, G) as int8
+    codes into LABELS (docs/method.md §5.6). ratio: (N, G) group scores, NaN = unknown."""
+    any_known = np.isfinite(ratio).any(axis=1)
+    score = np.full(ratio.shape[0], np.nan)
+    score[any_known] = np.nanmax(ratio[any_known], axis=1)
+    group_label = np.where(np.isfinite(ratio), (ratio > 1.0).astype(np.int8), 2)
     label = np.where(any_known, (np.nan_to_num(score) > 1.0).astype(np.int8), 2)
-    t_np = t.cpu().numpy()
-    stat = run_statistic(t_np, ratio_np, window_s=model.smooth_s, cap=model.cap)
-    stat_run, run_group = run_mean_statistic(ratio_np, cap=model.cap)
-    return RunScores(
-        offset_s=offset,
-        s_model=tm.cpu().numpy(),
-        group_score=ratio_np,
-        score=score,
-        label=label.astype(np.int8),
-        group_label=group_label.astype(np.int8),
-        channel_excess=channel_excess,
-        statistic=stat.value,
-        smoothed=stat.smoothed,
-        statistic_run=stat_run,
-        run_group=run_group,
-    )
+    return score, label.astype(np.int8), group_label.astype(np.int8)
 
 
 def _attribution(
@@ -247,6 +310,28 @@ def score_frame(
         statistic), statistic_run / threshold_run (whole-run mean), model_hash.
     """
     det = detector.check_fitted()
+    _check_columns(det, df)
+    model = det.scoring_model_
+    device = model.mean.device
+    sample_parts: list[pd.DataFrame] = []
+    run_rows: list[dict[str, object]] = []
+    for run_id, part in df.groupby("run_id", sort=False, observed=True):
+        part = part.sort_values("t", kind="stable")
+        # Copies: torch wraps the arrays, and pandas may hand out read-only views.
+        t_np = part["t"].to_numpy(dtype=np.float64, copy=True)
+        y_np = part[det.channels_].to_numpy(dtype=np.float64, na_value=np.nan, copy=True)
+        t = torch.as_tensor(t_np, device=device)
+        y = torch.as_tensor(y_np, device=device)
+        rs = score_run(model, t, y)
+        sample_parts.append(_sample_rows(det, run_id, t_np, rs))
+        run_rows.append(_run_row(det, run_id, t_np, rs, top))
+    samples = pd.concat(sample_parts, ignore_index=True) if sample_parts else _empty_samples(det)
+    runs = pd.DataFrame(run_rows, columns=list(_RUN_COLUMNS))
+    return samples, runs
+
+
+def _check_columns(det: Detector, df: pd.DataFrame) -> None:
+    """MissingChannelsError unless df has run_id, t and every channel of the model."""
     missing = [c for c in det.channels_ if c not in df.columns]
     for col in ("run_id", "t"):
         if col not in df.columns:
@@ -256,71 +341,71 @@ def score_frame(
             f"runs to score lack {len(missing)} column(s) the model needs: "
             f"{', '.join(missing[:8])}{' ...' if len(missing) > 8 else ''}"
         )
-    model = det.scoring_model_
-    device = model.mean.device
-    sample_parts: list[pd.DataFrame] = []
-    run_rows: list[dict[str, object]] = []
+
+
+def _sample_rows(det: Detector, run_id: object, t: np.ndarray, rs: RunScores) -> pd.DataFrame:
+    """One run's rows of `score_frame`'s samples. t: (N,) seconds, the run's time order."""
     label_type = pd.CategoricalDtype(list(LABELS))
-    for run_id, part in df.groupby("run_id", sort=False, observed=True):
-        part = part.sort_values("t", kind="stable")
-        t_np = part["t"].to_numpy(dtype=np.float64)
-        y_np = part[det.channels_].to_numpy(dtype=np.float64, na_value=np.nan)
-        t = torch.as_tensor(t_np, device=device)
-        y = torch.as_tensor(y_np, device=device)
-        rs = score_run(model, t, y)
-        thr_w, thr_r = (float(x) for x in det.thresholds_)
-        combined = max(rs.statistic / thr_w, rs.statistic_run / thr_r)
-        anomalous = combined > 1.0
-        known_fraction = float(np.isfinite(rs.score).mean()) if len(t_np) else 0.0
-        if anomalous:
-            verdict = ANOMALOUS
-        elif known_fraction < det.min_known_fraction:
-            verdict = UNKNOWN
-        else:
-            verdict = NORMAL
-        first = float("nan")
-        if rs.statistic > thr_w:
-            first = first_alarm(t_np, rs.score, rs.smoothed, thr_w, det.smooth_s)
-        elif anomalous:
-            # Only the whole-run mean is over: the first window over the sample threshold.
-            first = first_alarm(t_np, rs.score, rs.smoothed, 1.0, det.smooth_s)
-            if np.isnan(first) and (rs.label == 1).any():
-                first = float(t_np[np.flatnonzero(rs.label == 1)[0]])
-        top_channels, _ = _attribution(rs, det.channels_, anomalous, top)
-        cols: dict[str, object] = {
-            "run_id": np.full(len(t_np), run_id, dtype=object),
-            "t": t_np,
-            "t_model": rs.s_model,
-            "score": rs.score,
-            "label": pd.Categorical.from_codes(rs.label, dtype=label_type),
-        }
-        for g, name in enumerate(det.groups_):
-            cols[f"{name}.score"] = rs.group_score[:, g]
-            cols[f"{name}.label"] = pd.Categorical.from_codes(
-                rs.group_label[:, g], dtype=label_type
-            )
-        sample_parts.append(pd.DataFrame(cols))
-        run_rows.append(
-            {
-                "run_id": run_id,
-                "verdict": verdict,
-                "statistic": combined,
-                "threshold": 1.0,
-                "first_anomaly_s": first,
-                "top_channels": top_channels,
-                "offset_s": rs.offset_s,
-                "n_samples": len(t_np),
-                "known_fraction": known_fraction,
-                "statistic_window": rs.statistic,
-                "threshold_window": thr_w,
-                "statistic_run": rs.statistic_run,
-                "threshold_run": thr_r,
-                "model_hash": det.hash_,
-            }
-        )
-    samples = pd.concat(sample_parts, ignore_index=True) if sample_parts else _empty_samples(det)
-    runs = pd.DataFrame(run_rows, columns=list(_RUN_COLUMNS))
-    return samples, runs
+    cols: dict[str, object] = {
+        "run_id": np.full(len(t), run_id, dtype=object),
+        "t": t,
+        "t_model": rs.s_model,
+        "score": rs.score,
+        "label": pd.Categorical.from_codes(rs.label, dtype=label_type),
+    }
+    for g, name in enumerate(det.groups_):
+        cols[f"{name}.score"] = rs.group_score[:, g]
+        cols[f"{name}.label"] = pd.Categorical.from_codes(rs.group_label[:, g], dtype=label_type)
+    return pd.DataFrame(cols)
+
+
+def _run_row(
+    det: Detector, run_id: object, t: np.ndarray, rs: RunScores, top: int
+) -> dict[str, object]:
+    """One run's row of `score_frame`'s runs: the verdict and its evidence (docs/method.md
+    §6.4, §7). t: (N,) seconds."""
+    thr_w, thr_r = (float(x) for x in det.thresholds_)
+    combined = max(rs.statistic / thr_w, rs.statistic_run / thr_r)
+    anomalous = combined > 1.0
+    known_fraction = float(np.isfinite(rs.score).mean()) if len(t) else 0.0
+    if anomalous:
+        verdict = ANOMALOUS
+    elif known_fraction < det.min_known_fraction:
+        verdict = UNKNOWN
+    else:
+        verdict = NORMAL
+    top_channels, _ = _attribution(rs, det.channels_, anomalous, top)
+    return {
+        "run_id": run_id,
+        "verdict": verdict,
+        "statistic": combined,
+        "threshold": 1.0,
+        "first_anomaly_s": _first_anomaly(det, t, rs, thr_w, anomalous),
+        "top_channels": top_channels,
+        "offset_s": rs.offset_s,
+        "n_samples": len(t),
+        "known_fraction": known_fraction,
+        "statistic_window": rs.statistic,
+        "threshold_window": thr_w,
+        "statistic_run": rs.statistic_run,
+        "threshold_run": thr_r,
+        "model_hash": det.hash_,
+    }
+
+
+def _first_anomaly(
+    det: Detector, t: np.ndarray, rs: RunScores, thr_w: float, anomalous: bool
+) -> float:
+    """Seconds on the run's t of the first alarm; NaN where the run is not anomalous."""
+    if rs.statistic > thr_w:
+        return first_alarm(t, rs.score, rs.smoothed, thr_w, det.smooth_s)
+    if not anomalous:
+        return float("nan")
+    # Only the whole-run mean is over: the first window over the sample threshold.
+    first = first_alarm(t, rs.score, rs.smoothed, 1.0, det.smooth_s)
+    if np.isnan(first) and (rs.label == 1).any():
+        first = float(t[np.flatnonzero(rs.label == 1)[0]])
+    return first
 
 
 _RUN_COLUMNS = (
