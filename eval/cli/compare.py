@@ -10,7 +10,7 @@ from typing import Annotated
 
 import typer
 
-from trajcheck.eval.cli.support import user_errors
+from trajcheck.eval.cli.support import SimulationJobsOption, user_errors
 
 __all__ = ["DEFAULT_METHODS", "compare", "main", "parse_methods", "register"]
 
@@ -51,7 +51,7 @@ def compare(
             "--dose-response/--no-dose-response", help="Also run the dose-response study."
         ),
     ] = True,
-    jobs: Annotated[int, typer.Option("--jobs", "-j", min=1, help="Simulation processes.")] = 1,
+    jobs: SimulationJobsOption = 1,
     bootstrap: Annotated[
         int, typer.Option("--bootstrap", min=0, help="Bootstrap replicates.")
     ] = 200,

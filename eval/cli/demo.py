@@ -7,7 +7,7 @@ from typing import Annotated
 
 import typer
 
-from trajcheck.eval.cli.support import user_errors
+from trajcheck.eval.cli.support import FiguresOption, SimulationJobsOption, user_errors
 
 __all__ = ["demo", "register", "wants_model_only"]
 
@@ -31,10 +31,8 @@ def demo(
     work: Annotated[
         Path, typer.Option("--work", "-w", help="Work folder; what it holds is reused.")
     ] = Path("demo-out"),
-    jobs: Annotated[int, typer.Option("--jobs", "-j", min=1, help="Simulation processes.")] = 2,
-    figures: Annotated[
-        bool, typer.Option("--figures/--no-figures", help="Draw the figures.")
-    ] = True,
+    jobs: SimulationJobsOption = 2,
+    figures: FiguresOption = True,
     model_only: Annotated[
         bool,
         typer.Option(

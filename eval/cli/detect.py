@@ -17,7 +17,17 @@ if TYPE_CHECKING:
     from trajcheck.eval.detect.estimator import Detector
     from trajcheck.eval.engines import ScoreReport
 
-__all__ = ["Engine", "fit", "fit_summary", "parse_where", "register", "score", "score_summary"]
+__all__ = [
+    "DeviceOption",
+    "Engine",
+    "WhereOption",
+    "fit",
+    "fit_summary",
+    "parse_where",
+    "register",
+    "score",
+    "score_summary",
+]
 
 
 def parse_where(items: list[str] | None) -> dict[str, str]:
@@ -31,6 +41,18 @@ def parse_where(items: list[str] | None) -> dict[str, str]:
     return out
 
 
+#: `--where COLUMN=VALUE`, repeatable (`fit`, `score`): parsed by `parse_where`.
+WhereOption = Annotated[
+    list[str] | None,
+    typer.Option("--where", help="COLUMN=VALUE filter on the runs table; repeatable."),
+]
+
+#: `--device`, the torch device (`fit`, `score`); None: CUDA if there is one, else the CPU.
+DeviceOption = Annotated[
+    str | None, typer.Option("--device", help="torch device (default: cuda if any).")
+]
+
+
 class Engine(str, enum.Enum):
     """Where `trajcheck score` runs: this process, or a Ray cluster (trajcheck[ray])."""
 
@@ -41,10 +63,7 @@ class Engine(str, enum.Enum):
 def fit(
     lake: Annotated[Path, typer.Option("--lake", help="Lake folder (from `trajcheck ingest`).")],
     out: Annotated[Path, typer.Option("--out", help="Model file to write (safetensors).")],
-    where: Annotated[
-        list[str] | None,
-        typer.Option("--where", help="COLUMN=VALUE filter on the runs table; repeatable."),
-    ] = None,
+    where: WhereOption = None,
     false_alarm_rate: Annotated[
         float,
         typer.Option("--false-alarm-rate", help="Share of normal runs the run rule may flag."),
@@ -54,9 +73,7 @@ def fit(
         typer.Option("--sample-alpha", help="Per-sample tail probability of the threshold."),
     ] = 0.01,
     window: Annotated[float, typer.Option("--window", help="Projection window, seconds.")] = 0.3,
-    device: Annotated[
-        str | None, typer.Option("--device", help="torch device (default: cuda if any).")
-    ] = None,
+    device: DeviceOption = None,
 ) -> None:
     """Fit the detector of a behaviour from normal runs in the lake.
     \f
@@ -92,14 +109,9 @@ def score(
     model: Annotated[Path, typer.Option("--model", help="Model file from `trajcheck fit`.")],
     lake: Annotated[Path, typer.Option("--lake", help="Lake folder to score.")],
     out: Annotated[Path, typer.Option("--out", help="SCORES folder (samples/ and runs.parquet).")],
-    where: Annotated[
-        list[str] | None,
-        typer.Option("--where", help="COLUMN=VALUE filter on the runs table; repeatable."),
-    ] = None,
+    where: WhereOption = None,
     force: Annotated[bool, typer.Option("--force", help="Rescore runs already scored.")] = False,
-    device: Annotated[
-        str | None, typer.Option("--device", help="torch device (default: cuda if any).")
-    ] = None,
+    device: DeviceOption = None,
     engine: Annotated[
         Engine,
         typer.Option("--engine", help="local (this process) or ray (Ray Data; trajcheck[ray])."),

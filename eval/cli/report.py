@@ -9,7 +9,7 @@ from typing import Annotated
 
 import typer
 
-from trajcheck.eval.cli.support import user_errors
+from trajcheck.eval.cli.support import FiguresOption, user_errors
 
 __all__ = ["EXIT_FLAGGED", "FailOn", "flagged", "register", "report"]
 
@@ -64,9 +64,7 @@ def report(
     as_json: Annotated[
         bool, typer.Option("--json", help="Print the summary as JSON instead of the table.")
     ] = False,
-    figures: Annotated[
-        bool, typer.Option("--figures/--no-figures", help="Draw the figures.")
-    ] = True,
+    figures: FiguresOption = True,
     bootstrap: Annotated[
         int,
         typer.Option(

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import functools
 from collections.abc import Callable
-from typing import TYPE_CHECKING, Any, TypeVar
+from typing import TYPE_CHECKING, Annotated, Any, TypeVar
 
 import typer
 
@@ -19,6 +19,8 @@ if TYPE_CHECKING:
 __all__ = [
     "EXIT_NOT_AVAILABLE",
     "USER_ERRORS",
+    "FiguresOption",
+    "SimulationJobsOption",
     "not_available",
     "progress_bar",
     "user_error_types",
@@ -32,6 +34,14 @@ USER_ERRORS: tuple[type[Exception], ...]
 EXIT_NOT_AVAILABLE = 2
 
 F = TypeVar("F", bound=Callable[..., Any])
+
+#: `--figures/--no-figures` (`report`, `demo`).
+FiguresOption = Annotated[bool, typer.Option("--figures/--no-figures", help="Draw the figures.")]
+
+#: `--jobs/-j`, processes that simulate runs (`compare`, `demo`); each command sets its default.
+SimulationJobsOption = Annotated[
+    int, typer.Option("--jobs", "-j", min=1, help="Simulation processes.")
+]
 
 
 def user_error_types() -> tuple[type[Exception], ...]:

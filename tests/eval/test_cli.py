@@ -1,11 +1,33 @@
-"""The `trajcheck` command's surface: subcommands, help text, exit codes."""
+"""The `trajcheck` command's surface: subcommands, help text, exit codes.
+
+The command functions are also called directly (no CliRunner): each is a plain function of
+its module, raising the stages' errors, which `user_errors` maps to `Error: ...` and exit 1.
+"""
 
 from __future__ import annotations
 
+import subprocess
+import sys
+from pathlib import Path
+from types import SimpleNamespace
+
+import pandas as pd
 import pytest
+import typer
 from typer.testing import CliRunner
 
+from trajcheck.core.errors import CoreError
 from trajcheck.eval.cli import EXIT_NOT_AVAILABLE, app
+from trajcheck.eval.cli.compare import compare, parse_methods
+from trajcheck.eval.cli.demo import demo, wants_model_only
+from trajcheck.eval.cli.detect import Engine, fit, fit_summary, parse_where, score, score_summary
+from trajcheck.eval.cli.simulate import simulate
+from trajcheck.eval.cli.support import USER_ERRORS, user_error_types, user_errors
+from trajcheck.eval.engines import ScoreReport
+from trajcheck.eval.errors import DetectorFileError, EvalError, RecipeError
+from trajcheck.ingest.errors import IngestError
+from trajcheck.model.errors import ModelError
+from trajcheck.simulate.errors import ScenarioError, SimulateError
 
 PLANNED = ("simulate", "ingest", "fit", "score", "report", "demo")
 runner = CliRunner()
@@ -26,11 +48,177 @@ def test_every_subcommand_has_help_text(name: str) -> None:
     assert len(result.output.splitlines()) > 3
 
 
-def test_unbuilt_subcommand_says_so_and_exits_2() -> None:
-    import typer
+def test_python_notes_after_form_feed_stay_out_of_the_help() -> None:
+    # The docstrings' Python notes sit after "\f": neither the list nor a command's help shows them.
+    assert "typer.Exit" not in runner.invoke(app, ["--help"]).output
+    for name in PLANNED:
+        assert "trajcheck` turns" not in runner.invoke(app, [name, "--help"]).output
 
+
+def test_unbuilt_subcommand_says_so_and_exits_2() -> None:
     from trajcheck.eval.cli.support import not_available
 
     with pytest.raises(typer.Exit) as info:
         not_available("report")
     assert info.value.exit_code == EXIT_NOT_AVAILABLE
+
+
+def test_importing_the_command_loads_no_stage() -> None:
+    # `trajcheck --help` stays fast: the error types load on first use, not at import.
+    code = "import sys, trajcheck.eval.cli; print(sorted({'torch', 'pandas'} & set(sys.modules)))"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "[]"
+
+
+# -- support: the one error -> "Error: ..." mapping --------------------------------------------
+
+
+def test_user_error_types_are_the_five_package_bases() -> None:
+    assert user_error_types() == (CoreError, SimulateError, IngestError, ModelError, EvalError)
+    assert user_error_types() == USER_ERRORS
+
+
+@pytest.mark.parametrize("error", [CoreError, SimulateError, IngestError, ModelError, EvalError])
+def test_user_errors_turn_each_package_error_into_one_line_and_exit_1(
+    error: type[Exception], capsys: pytest.CaptureFixture[str]
+) -> None:
+    def command(x: int) -> None:
+        raise error(f"bad x={x}")
+
+    with pytest.raises(typer.Exit) as info:
+        user_errors(command)(3)
+    assert info.value.exit_code == 1
+    captured = capsys.readouterr()
+    assert (captured.out, captured.err) == ("", "Error: bad x=3\n")
+
+
+def test_user_errors_pass_bugs_and_results_through() -> None:
+    def bug() -> None:
+        raise KeyError("a bug keeps its traceback")
+
+    with pytest.raises(KeyError, match="a bug keeps"):
+        user_errors(bug)()
+    assert user_errors(lambda a, b=2: a * b)(21) == 42
+
+
+# -- simulate ------------------------------------------------------------------------------------
+
+
+def test_simulate_raises_the_simulators_error_for_an_unknown_scenario(tmp_path: Path) -> None:
+    with pytest.raises(ScenarioError, match="scenario 'no_such': no such file"):
+        simulate(scenario="no_such", out=tmp_path / "sim")
+    assert not (tmp_path / "sim").exists()
+
+
+# -- detect: fit and score -----------------------------------------------------------------------
+
+
+def test_parse_where_splits_at_the_first_equals_and_strips() -> None:
+    assert parse_where(None) == {}
+    assert parse_where([]) == {}
+    assert parse_where([" scenario = normal", "tag=a=b", "empty="]) == {
+        "scenario": "normal",
+        "tag": "a=b",
+        "empty": "",
+    }
+    for bad in ("scenario", "=normal"):
+        with pytest.raises(typer.BadParameter, match="expected COLUMN=VALUE"):
+            parse_where([bad])
+
+
+def test_fit_rejects_a_bad_where_before_reading_the_lake(tmp_path: Path) -> None:
+    with pytest.raises(typer.BadParameter, match="--where 'behavior': expected COLUMN=VALUE"):
+        fit(lake=tmp_path / "none", out=tmp_path / "m.model", where=["behavior"])
+    assert not (tmp_path / "m.model").exists()
+
+
+def test_fit_summary_rounds_the_thresholds_to_4_digits() -> None:
+    det = SimpleNamespace(
+        n_runs_=12, channels_=["a", "b", "c"], groups_=[0, 1], thresholds_=(3.14159, 27.18281)
+    )
+    assert fit_summary(det, Path("m.model")) == (
+        "fitted on 12 runs, 3 channels (2 groups); run thresholds 3.142 (window), "
+        "27.18 (whole run); wrote m.model"
+    )
+
+
+def test_score_checks_its_options_before_loading_anything(tmp_path: Path) -> None:
+    model = tmp_path / "none.model"
+    with pytest.raises(typer.BadParameter, match="--address needs --engine ray"):
+        score(model=model, lake=tmp_path, out=tmp_path / "S", address="auto")
+    with pytest.raises(DetectorFileError, match=r"none\.model: no such model file"):
+        score(model=model, lake=tmp_path, out=tmp_path / "S", engine=Engine("local"))
+    assert not (tmp_path / "S").exists()
+    with pytest.raises(typer.Exit) as info:
+        user_errors(score)(model=model, lake=tmp_path, out=tmp_path / "S")
+    assert info.value.exit_code == 1
+
+
+def test_score_summary_counts_only_this_calls_runs_by_verdict() -> None:
+    runs = pd.DataFrame(
+        {
+            "run_id": ["r1", "r2", "r3", "r4", "old"],
+            "verdict": ["normal", "anomalous", "anomalous", "unknown", "normal"],
+        }
+    )
+    report = ScoreReport(out=Path("S"), scored=["r1", "r2", "r3"], skipped=["r4"], runs=runs)
+    assert score_summary(report, Path("S")) == (
+        "scored 3 runs, skipped 1 already scored; 2 anomalous, 1 normal, 1 unknown; wrote S"
+    )
+    assert score_summary(ScoreReport(out=Path("S"), runs=runs), Path("S")) == (
+        "scored 0 runs, skipped 0 already scored; no runs; wrote S"
+    )
+
+
+# -- compare -------------------------------------------------------------------------------------
+
+
+def test_parse_methods_keeps_the_order_and_drops_blanks() -> None:
+    assert parse_methods(" pyod-lof, ,dtw-nn,") == ["pyod-lof", "dtw-nn"]
+    assert parse_methods("") == []
+    with pytest.raises(EvalError, match=r"unknown baseline\(s\) svm, knn; expected some of"):
+        parse_methods("svm,pyod-lof,knn")
+
+
+def test_compare_rejects_unknown_methods_before_any_work(tmp_path: Path) -> None:
+    with pytest.raises(EvalError, match=r"--methods: unknown baseline\(s\) svm"):
+        compare(recipe="paper", work=tmp_path / "w", methods="svm")
+    assert not (tmp_path / "w").exists()
+
+
+def test_python_m_compare_runs_the_command_on_its_own() -> None:
+    out = subprocess.run(
+        [sys.executable, "-m", "trajcheck.eval.cli.compare", "--methods", "svm"],
+        capture_output=True,
+        text=True,
+    )
+    assert out.returncode == 1
+    assert "Error: --methods: unknown baseline(s) svm" in out.stderr
+
+
+# -- demo ----------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("options", "expected"),
+    [
+        ({}, False),
+        ({"model_only": True}, True),
+        ({"runs": 3}, True),
+        ({"channels": 1}, True),
+        ({"seed": 0}, True),  # seed 0 is given, not absent
+        ({"device": "cpu"}, True),
+        ({"threads": 1}, True),
+    ],
+)
+def test_model_only_is_implied_by_any_model_option(options: dict, expected: bool) -> None:
+    assert wants_model_only(options.pop("model_only", False), **options) is expected
+
+
+def test_demo_names_a_missing_recipe(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    with pytest.raises(RecipeError, match="recipe 'no_such': no such file"):
+        demo(recipe="no_such", work=tmp_path / "w")
+    with pytest.raises(typer.Exit) as info:
+        user_errors(demo)(recipe="no_such", work=tmp_path / "w")
+    assert info.value.exit_code == 1
+    assert capsys.readouterr().err.startswith("Error: recipe 'no_such': no such file")

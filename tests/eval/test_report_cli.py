@@ -1,4 +1,7 @@
-"""`trajcheck report` in-process: exit codes, JSON, truth from a real (small) lake."""
+"""`trajcheck report` in-process: exit codes, JSON, truth from a real (small) lake.
+
+Through the command line (CliRunner) and as the plain function `trajcheck.eval.cli.report.report`.
+"""
 
 from __future__ import annotations
 
@@ -10,10 +13,13 @@ import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
+import typer
+from click.testing import Result
 from typer.testing import CliRunner
 
 from trajcheck.eval.cli import app
-from trajcheck.eval.cli.report import EXIT_FLAGGED
+from trajcheck.eval.cli.report import EXIT_FLAGGED, FailOn, flagged, report
+from trajcheck.eval.errors import ReportError
 from trajcheck.ingest import Lake, ingest_paths
 
 runner = CliRunner()
@@ -94,23 +100,17 @@ def _scores(root: Path, lake: Lake, *, flag_normal: bool = False) -> Path:
     return scores
 
 
+def _report(scores: Path, out: Path, *options: str) -> Result:
+    """`trajcheck report SCORES --out OUT OPTIONS...`, in-process."""
+    return runner.invoke(app, ["report", str(scores), "--out", str(out), *options])
+
+
 def test_report_with_a_lake_computes_metrics_and_writes_both_files(
     lake: Lake, tmp_path: Path
 ) -> None:
     scores = _scores(tmp_path, lake)
-    result = runner.invoke(
-        app,
-        [
-            "report",
-            str(scores),
-            "--out",
-            str(tmp_path / "r"),
-            "--lake",
-            str(lake.path),
-            "--json",
-            "--bootstrap",
-            "50",
-        ],
+    result = _report(
+        scores, tmp_path / "r", "--lake", str(lake.path), "--json", "--bootstrap", "50"
     )
     assert result.exit_code == 0, result.output
     doc = json.loads(result.output)
@@ -128,19 +128,7 @@ def test_report_with_a_lake_computes_metrics_and_writes_both_files(
 
 def test_table_output_names_the_report_files(lake: Lake, tmp_path: Path) -> None:
     scores = _scores(tmp_path, lake)
-    result = runner.invoke(
-        app,
-        [
-            "report",
-            str(scores),
-            "--out",
-            str(tmp_path / "r"),
-            "--lake",
-            str(lake.path),
-            "--bootstrap",
-            "20",
-        ],
-    )
+    result = _report(scores, tmp_path / "r", "--lake", str(lake.path), "--bootstrap", "20")
     assert result.exit_code == 0, result.output
     assert "mass_x3" in result.output
     assert "Detection rate" in result.output
@@ -151,41 +139,31 @@ def test_fail_on_anomalous_exits_non_zero_only_when_a_run_is_anomalous(
     lake: Lake, tmp_path: Path
 ) -> None:
     scores = _scores(tmp_path, lake)
-    args = ["report", str(scores), "--out", str(tmp_path / "r"), "--bootstrap", "0"]
-    assert runner.invoke(app, args).exit_code == 0
-    assert runner.invoke(app, [*args, "--fail-on", "anomalous"]).exit_code == EXIT_FLAGGED
+
+    def exit_code(*options: str) -> int:
+        return _report(scores, tmp_path / "r", "--bootstrap", "0", *options).exit_code
+
+    assert exit_code() == 0
+    assert exit_code("--fail-on", "anomalous") == 3
     runs = pd.read_parquet(scores / "runs.parquet").assign(verdict="normal")
     runs.to_parquet(scores / "runs.parquet")
-    assert runner.invoke(app, [*args, "--fail-on", "anomalous"]).exit_code == 0
+    assert exit_code("--fail-on", "anomalous") == 0
     runs.loc[0, "verdict"] = "unknown"
     runs.to_parquet(scores / "runs.parquet")
-    assert runner.invoke(app, [*args, "--fail-on", "anomalous"]).exit_code == 0
-    assert runner.invoke(app, [*args, "--fail-on", "unknown"]).exit_code == EXIT_FLAGGED
+    assert exit_code("--fail-on", "anomalous") == 0
+    assert exit_code("--fail-on", "unknown") == 3
 
 
 def test_user_errors_are_one_line_and_exit_1(lake: Lake, tmp_path: Path) -> None:
-    result = runner.invoke(app, ["report", str(tmp_path / "none"), "--out", str(tmp_path / "r")])
+    result = _report(tmp_path / "none", tmp_path / "r")
     assert result.exit_code == 1
     assert "Error:" in result.output
     assert "no such SCORES folder" in result.output
     scores = _scores(tmp_path, lake)
-    result = runner.invoke(
-        app,
-        ["report", str(scores), "--out", str(tmp_path / "r"), "--lake", str(tmp_path / "nolake")],
-    )
+    result = _report(scores, tmp_path / "r", "--lake", str(tmp_path / "nolake"))
     assert result.exit_code == 1
     assert "no such lake folder" in result.output
-    result = runner.invoke(
-        app,
-        [
-            "report",
-            str(scores),
-            "--out",
-            str(tmp_path / "r"),
-            "--model",
-            str(tmp_path / "none.model"),
-        ],
-    )
+    result = _report(scores, tmp_path / "r", "--model", str(tmp_path / "none.model"))
     assert result.exit_code == 1
     assert "no such model file" in result.output
 
@@ -193,10 +171,52 @@ def test_user_errors_are_one_line_and_exit_1(lake: Lake, tmp_path: Path) -> None
 def test_recorded_lake_in_scores_meta_is_used_by_default(lake: Lake, tmp_path: Path) -> None:
     scores = _scores(tmp_path, lake, flag_normal=True)
     (scores / "meta.json").write_text(json.dumps({"lake": str(lake.path)}))
-    result = runner.invoke(
-        app, ["report", str(scores), "--out", str(tmp_path / "r"), "--json", "--bootstrap", "0"]
-    )
+    result = _report(scores, tmp_path / "r", "--json", "--bootstrap", "0")
     assert result.exit_code == 0, result.output
     doc = json.loads(result.output)
     assert doc["lake"] == str(lake.path)
     assert doc["metrics"]["false_alarm_rate"]["value"] == 0.5
+
+
+# -- the plain function, without CliRunner -------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("verdicts", "fail_on", "expected"),
+    [
+        (["normal", "anomalous"], None, False),
+        (["normal", "anomalous"], FailOn.anomalous, True),
+        (["normal", "unknown"], FailOn.anomalous, False),
+        (["normal", "unknown"], FailOn.unknown, True),
+        (["anomalous"], FailOn.unknown, True),
+        (["normal", "normal"], FailOn.unknown, False),
+        ([], FailOn.unknown, False),
+    ],
+)
+def test_flagged_follows_fail_on(
+    verdicts: list[str], fail_on: FailOn | None, expected: bool
+) -> None:
+    assert flagged(iter(verdicts), fail_on) is expected
+
+
+def test_report_function_prints_json_and_raises_exit_3_on_fail_on(
+    lake: Lake, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    assert EXIT_FLAGGED == 3  # 1 is for errors, 2 for unbuilt commands
+    scores, out = _scores(tmp_path, lake), tmp_path / "r"
+    options = {"lake": lake.path, "as_json": True, "figures": False, "bootstrap": 0}
+    assert report(scores, out, **options) is None
+    doc = json.loads(capsys.readouterr().out)
+    assert sorted(r["verdict"] for r in doc["runs"]) == ["anomalous", "normal", "normal"]
+    assert doc["metrics"]["detection_rate"]["value"] == 1.0
+    assert (out / "report.md").is_file()
+    assert (out / "report.html").is_file()
+    with pytest.raises(typer.Exit) as info:
+        report(scores, out, fail_on=FailOn.anomalous, **options)
+    assert info.value.exit_code == EXIT_FLAGGED
+
+
+def test_report_function_raises_the_report_error_itself(tmp_path: Path) -> None:
+    with pytest.raises(ReportError, match="none: no such SCORES folder"):
+        report(tmp_path / "none", tmp_path / "r")
+    assert not (tmp_path / "r").exists()

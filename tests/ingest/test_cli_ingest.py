@@ -1,15 +1,21 @@
-"""`trajcheck ingest`: summary table, exit status, options reach the API."""
+"""`trajcheck ingest`: summary table, exit status, options reach the API.
+
+Through the command line (CliRunner) and as the plain function `trajcheck.eval.cli.ingest.ingest`.
+"""
 
 from __future__ import annotations
 
 from pathlib import Path
 
 import pandas as pd
+import pytest
+import typer
 from ingest_inputs import make_recording, write_bag
 from typer.testing import CliRunner
 
 from trajcheck.eval.cli import app
-from trajcheck.ingest import Lake
+from trajcheck.eval.cli.ingest import ingest, parse_rename
+from trajcheck.ingest import Lake, MappingError, ProfileError
 
 runner = CliRunner()
 
@@ -90,3 +96,48 @@ def test_parquet_mapping_options(tmp_path: Path) -> None:
         app, ["ingest", str(path), "--lake", str(tmp_path / "x"), "--layout", "tall"]
     )
     assert "Error: Parquet layout must be auto, wide or long, not 'tall'" in lay.output
+
+
+# -- the plain function, without CliRunner -------------------------------------------------------
+
+
+def test_parse_rename_splits_at_the_first_equals() -> None:
+    assert parse_rename(None) == {}
+    assert parse_rename(["HIP=hip.position", "a=b=c", "HIP=hip.velocity"]) == {
+        "HIP": "hip.velocity",  # the last pair for a source wins
+        "a": "b=c",
+    }
+    for bad in ("HIP", "=hip.position", "HIP="):
+        with pytest.raises(MappingError, match=f"--rename takes SOURCE=CHANNEL, got {bad!r}"):
+            parse_rename([bad])
+
+
+def test_ingest_function_counts_and_raises_exit_1_for_a_failed_file(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    good = write_bag(tmp_path / "good", "ros1", make_recording(10))
+    lake = tmp_path / "lake"
+    assert ingest([str(good)], lake, com=False) is None
+    assert "1 added, 0 skipped (already in the lake), 0 failed" in capsys.readouterr().out
+    assert len(Lake(lake).read_run(Lake(lake).run_ids()[0])) == 10
+    bad = tmp_path / "bad.mcap"
+    bad.write_bytes(b"\x89MCAP0\r\nbroken")
+    with pytest.raises(typer.Exit) as info:
+        ingest([str(good), str(bad)], lake, com=False)
+    assert info.value.exit_code == 1
+    captured = capsys.readouterr()
+    assert "0 added, 1 skipped (already in the lake), 1 failed" in captured.out
+    assert captured.err.startswith(f"Error: {bad}: cannot open the bag")
+    assert captured.err.count("\n") == 1  # one line for the one failed file
+
+
+def test_ingest_function_raises_the_stages_error_for_bad_options(tmp_path: Path) -> None:
+    path = tmp_path / "log.parquet"
+    pd.DataFrame({"t": [0.0, 0.01], "HIP": [0.1, 0.2]}).to_parquet(path)
+    lake = tmp_path / "lake"
+    with pytest.raises(MappingError, match="Parquet layout must be auto, wide or long"):
+        ingest([str(path)], lake, layout="tall")
+    with pytest.raises(MappingError, match="got 'HIP'"):
+        ingest([str(path)], lake, rename=["HIP"], layout="tall")  # --rename is read first
+    with pytest.raises(ProfileError, match="unknown robot profile 'hal'"):
+        ingest([str(path)], lake, robot="hal", strict=True)
