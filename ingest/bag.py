@@ -12,7 +12,7 @@ from __future__ import annotations
 import contextlib
 from collections import Counter
 from collections.abc import Iterator
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 from rosbags.rosbag1 import Reader as Reader1
@@ -53,6 +53,15 @@ def _pick(conns: list[Connection], types: frozenset[str], topic: str) -> Connect
         return None
     named = [c for c in found if c.topic == topic]
     return (named or sorted(found, key=lambda c: -c.msgcount))[0]
+
+
+class _Topics(NamedTuple):
+    """What a bag reader takes: the chosen topics and, per connection id, its kind."""
+
+    joint_states: Connection
+    odometry: Connection | None
+    kinds: dict[int, str]  # connection id -> "js", "odom" or "truth"
+    wanted: list[Connection]
 
 
 class BagRun:
@@ -107,8 +116,8 @@ class BagRun:
             with contextlib.suppress(Exception):  # a damaged reader must not hide the real error
                 reader.close()
 
-    def _read(self, reader: Reader1 | Reader2, is1: bool) -> Iterator[Piece]:
-        typestore = get_typestore(Stores.ROS1_NOETIC if is1 else Stores.ROS2_HUMBLE)
+    def _topics(self, reader: Reader1 | Reader2, is1: bool) -> _Topics:
+        """The connections to read; notes the JointState topics left out and ROS2 metadata truth."""
         conns = list(reader.connections)
         js = _pick(conns, JOINT_STATE_TYPES, JOINT_TOPIC)
         if js is None:
@@ -127,6 +136,19 @@ class BagRun:
             custom = getattr(getattr(reader.storage, "metadata", None), "custom", None) or {}
             if isinstance(custom, dict) and isinstance(custom.get(TRUTH_KEY), str):
                 self.truth, self.truth_origin = custom[TRUTH_KEY], "ros2 metadata custom_data"
+        # A ROS1 bag has one connection per publisher: take every one on the chosen topics.
+        kinds: dict[int, str] = {}
+        for chosen, kind in ((js, "js"), (odom, "odom"), (truth, "truth")):
+            if chosen is not None:
+                for c in conns:
+                    if c.topic == chosen.topic and c.msgtype == chosen.msgtype:
+                        kinds[c.id] = kind
+        return _Topics(js, odom, kinds, [c for c in conns if c.id in kinds])
+
+    def _read(self, reader: Reader1 | Reader2, is1: bool) -> Iterator[Piece]:
+        typestore = get_typestore(Stores.ROS1_NOETIC if is1 else Stores.ROS2_HUMBLE)
+        topics = self._topics(reader, is1)
+        js, odom = topics.joint_states, topics.odometry
         self.has_base = odom is not None
         cdr = not is1
         jdec = JointStateDecoder(cdr=cdr, typestore=typestore, msgtype=js.msgtype)
@@ -135,24 +157,15 @@ class BagRun:
             if odom is None
             else OdometryDecoder(cdr=cdr, typestore=typestore, msgtype=odom.msgtype)
         )
-        # A ROS1 bag has one connection per publisher: take every one on the chosen topics.
-        ids: dict[int, str] = {}
-        for chosen, kind in ((js, "js"), (odom, "odom"), (truth, "truth")):
-            if chosen is not None:
-                for c in conns:
-                    if c.topic == chosen.topic and c.msgtype == chosen.msgtype:
-                        ids[c.id] = kind
-        wanted = [c for c in conns if c.id in ids]
-        expected = sum(c.msgcount for c in wanted if ids[c.id] == "js")
-
+        expected = sum(c.msgcount for c in topics.wanted if topics.kinds[c.id] == "js")
         js_raw: list[bytes] = []
         js_log: list[int] = []
         od_raw: list[bytes] = []
         n_read = n_js = 0
         try:
-            for conn, log_ns, raw in reader.messages(connections=wanted):
+            for conn, log_ns, raw in reader.messages(connections=topics.wanted):
                 n_read += 1
-                kind = ids.get(conn.id)
+                kind = topics.kinds.get(conn.id)
                 if kind == "js":
                     n_js += 1
                     js_raw.append(raw)
@@ -179,6 +192,10 @@ class BagRun:
         piece = self._flush(js_raw, js_log, od_raw, jdec, odec, final=True)
         if len(piece):
             yield piece
+        self._check_decoded(js, jdec)
+
+    def _check_decoded(self, js: Connection, jdec: JointStateDecoder) -> None:
+        """Notes on how the messages were decoded; NoJointStateError when none was valid."""
         if jdec.fallbacks:
             self.notes.append(f"{jdec.fallbacks} JointState messages decoded by rosbags")
         if self.fallbacks:

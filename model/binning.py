@@ -93,6 +93,20 @@ def _exact_knots(t: torch.Tensor, Y: torch.Tensor, w: torch.Tensor, scatter: boo
     )
 
 
+def _cell_index(t: torch.Tensor, cells: int) -> tuple[torch.Tensor, int, torch.Tensor]:
+    """(index (N,) of each sample's non-empty cell, K non-empty cells, cell width s).
+
+    `cells` equal cells over [min t, max t]; empty cells are dropped, so index runs 0..K-1
+    in time order.
+    """
+    lo, hi = t.min(), t.max()
+    width = torch.clamp((hi - lo) / cells, min=1e-300)
+    raw = torch.clamp(((t - lo) / width).floor().long(), 0, cells - 1)
+    used = torch.bincount(raw, minlength=cells) > 0  # O(N), no sort
+    K = int(used.sum())
+    return (torch.cumsum(used, 0) - 1)[raw], K, width
+
+
 def _two_point_cells(
     t: torch.Tensor,
     Y: torch.Tensor,
@@ -114,12 +128,7 @@ def _two_point_cells(
     mean time: a first-order error of slope times that shift, as with one knot per cell.
     """
     C = Y.shape[1]
-    lo, hi = t.min(), t.max()
-    width = torch.clamp((hi - lo) / cells, min=1e-300)
-    raw = torch.clamp(((t - lo) / width).floor().long(), 0, cells - 1)
-    used = torch.bincount(raw, minlength=cells) > 0  # O(N), no sort
-    K = int(used.sum())
-    index = (torch.cumsum(used, 0) - 1)[raw]
+    index, K, width = _cell_index(t, cells)
     Wrow = _sums(index, K, row_w)
     mid = _sums(index, K, row_w * t) / Wrow
     dt = t - mid[index]

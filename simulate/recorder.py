@@ -70,13 +70,10 @@ def _ns(seconds: float | None, start_ns: int) -> int | None:
     return None if seconds is None else start_ns + round(seconds * 1e9)
 
 
-def record(
-    run: RunResult, options: RecordingOptions | None, rng: np.random.Generator
-) -> RecordedRun:
-    """Record `run` with `options` (default: the scenario's), randomness from `rng`."""
-    opts = run.scenario.recording if options is None else options
-    if not 0 < opts.rate_hz <= 1.0 / DT:
-        raise RecordingError(f"recording rate_hz must be in (0, {1.0 / DT:g}], got {opts.rate_hz}")
+def _sample_times(
+    run: RunResult, opts: RecordingOptions, rng: np.random.Generator
+) -> tuple[np.ndarray, np.ndarray]:
+    """(idx (M,) simulation steps kept, nominal (M,) s their nominal sample times)."""
     T = len(run.t)
     duration = run.t[-1]
     if opts.start_offset_max_s + opts.truncate_max_s >= duration:
@@ -89,11 +86,16 @@ def record(
     nominal = start + np.arange(int((stop - start) * opts.rate_hz) + 1) / opts.rate_hz
     idx = np.clip(np.round(nominal / DT).astype(np.int64), 0, T - 1)
     keep = _kept(len(idx), opts, rng)
-    idx, nominal = idx[keep], nominal[keep]
-    M = len(idx)
-    if M == 0:
+    if not keep.any():
         raise RecordingError("every sample was dropped: lower drop_prob or burst_prob")
+    return idx[keep], nominal[keep]
 
+
+def _clocks(
+    nominal: np.ndarray, opts: RecordingOptions, rng: np.random.Generator
+) -> tuple[int, np.ndarray, np.ndarray]:
+    """(sim_start_ns, stamp (M,) int64 ns, log (M,) int64 ns) for nominal times (M,) s."""
+    M = len(nominal)
     sim_start_ns = int(opts.epoch_ns) + int(rng.integers(0, 1_000_000_000_000))
     # Offsets in float, the epoch in int64: 1.7e18 ns in float64 would lose 256 ns.
     offset_ns = np.round((nominal + rng.normal(0.0, opts.jitter_s, M)) * 1e9).astype(np.int64)
@@ -102,8 +104,14 @@ def record(
     stamp[1:] = np.maximum(stamp[1:], stamp[:-1] + 1)
     delay = opts.log_delay_s + np.abs(rng.normal(0.0, opts.log_delay_jitter_s, M))
     log = np.maximum.accumulate(stamp + np.round(delay * 1e9).astype(np.int64))
+    return sim_start_ns, stamp, log
 
-    J = len(JOINT_NAMES)
+
+def _sensors(
+    run: RunResult, idx: np.ndarray, opts: RecordingOptions, rng: np.random.Generator
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(position, velocity, effort, order, base_pos) as reported: noise and sensor faults."""
+    M, J = len(idx), len(JOINT_NAMES)
     t = run.t[idx]
     position = run.q[idx] + rng.normal(0.0, opts.position_noise, (M, J))
     velocity = run.qd[idx] + rng.normal(0.0, opts.velocity_noise, (M, J))
@@ -124,9 +132,13 @@ def record(
     else:
         order = np.broadcast_to(np.arange(J), (M, J)).copy()
     base_pos = run.base_pos[idx] + rng.normal(0.0, opts.base_noise, (M, 3))
+    return position, velocity, effort, order, base_pos
 
+
+def _truth(run: RunResult, opts: RecordingOptions, sim_start_ns: int) -> dict[str, Any]:
+    """The ground truth on the stamp clock (schema TRUTH_SCHEMA)."""
     truth_s = run.truth
-    truth = {
+    return {
         "schema": TRUTH_SCHEMA,
         "robot": ROBOT_NAME,
         "behavior": run.scenario.behavior,
@@ -147,9 +159,24 @@ def record(
         "gait": truth_s["gait"],
         "recording": opts.as_dict(),
     }
-    name = f"{run.scenario.name}_seed{run.seed}"
+
+
+def record(
+    run: RunResult, options: RecordingOptions | None, rng: np.random.Generator
+) -> RecordedRun:
+    """Record `run` with `options` (default: the scenario's), randomness from `rng`.
+
+    The random draws come in a fixed order (sample times, clocks, sensors), so a seed gives
+    the same recording every time.
+    """
+    opts = run.scenario.recording if options is None else options
+    if not 0 < opts.rate_hz <= 1.0 / DT:
+        raise RecordingError(f"recording rate_hz must be in (0, {1.0 / DT:g}], got {opts.rate_hz}")
+    idx, nominal = _sample_times(run, opts, rng)
+    sim_start_ns, stamp, log = _clocks(nominal, opts, rng)
+    position, velocity, effort, order, base_pos = _sensors(run, idx, opts, rng)
     return RecordedRun(
-        name,
+        f"{run.scenario.name}_seed{run.seed}",
         stamp,
         log,
         position,
@@ -160,5 +187,5 @@ def record(
         run.base_quat[idx].copy(),
         run.base_lin_vel[idx].copy(),
         run.base_ang_vel[idx].copy(),
-        truth,
+        _truth(run, opts, sim_start_ns),
     )
