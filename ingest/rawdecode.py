@@ -10,7 +10,7 @@ CDR, other padding conventions), so a fast-path miss costs speed, never correctn
 from __future__ import annotations
 
 import struct
-from typing import TYPE_CHECKING, NamedTuple
+from typing import TYPE_CHECKING, Generic, NamedTuple, TypeVar
 
 import numpy as np
 
@@ -45,6 +45,10 @@ def _header(raw: bytes, cdr: bool) -> tuple[int, int]:
     return sec * 1_000_000_000 + nsec, 16 + flen
 
 
+#: What a `MessageDecoder` gives for one message.
+Sample = TypeVar("Sample")
+
+
 class JointStateSample(NamedTuple):
     """One decoded JointState message.
 
@@ -72,31 +76,54 @@ class OdometrySample(NamedTuple):
     values: np.ndarray
 
 
-class JointStateDecoder:
+class MessageDecoder(Generic[Sample]):
+    """Decoder of one connection's messages: a fast path over the wire bytes, and rosbags'
+    deserializer for any message the fast path cannot read (counted in `fallbacks`).
+
+    cdr: ROS2 (CDR) rather than ROS1 serialization; typestore, msgtype: for rosbags.
+    Subclasses give `_fast` and `_slow`; `_fast` raises one of FAST_MISSES when the message
+    does not have the layout it reads.
+    """
+
+    FAST_MISSES: tuple[type[Exception], ...] = (struct.error, ValueError)
+
+    def __init__(self, *, cdr: bool, typestore: Typestore, msgtype: str) -> None:
+        self.cdr = cdr
+        self.fallbacks = 0  # messages the fast path handed to rosbags
+        self._typestore = typestore
+        self._msgtype = msgtype
+
+    def decode(self, raw: bytes | memoryview) -> Sample:
+        """Decode one serialized message; DecodeError when neither path can."""
+        raw = bytes(raw)
+        try:
+            return self._fast(raw)
+        except self.FAST_MISSES:
+            self.fallbacks += 1
+            return self._slow(raw)
+
+    def _fast(self, raw: bytes) -> Sample:
+        raise NotImplementedError
+
+    def _slow(self, raw: bytes) -> Sample:
+        raise NotImplementedError
+
+
+class JointStateDecoder(MessageDecoder[JointStateSample]):
     """Stateful decoder of one connection's JointState messages.
 
     Distinct name lists are kept in `names` and each message refers to its list by index, so
     that the caller maps names to columns once per distinct order, not once per message.
     """
 
+    FAST_MISSES = (struct.error, IndexError, ValueError, UnicodeDecodeError)
+
     def __init__(self, *, cdr: bool, typestore: Typestore, msgtype: str) -> None:
-        self.cdr = cdr
+        super().__init__(cdr=cdr, typestore=typestore, msgtype=msgtype)
         self.names: list[tuple[str, ...]] = []
-        self.fallbacks = 0  # messages the fast path handed to rosbags
         self._ids: dict[tuple[str, ...], int] = {}
         self._block_cache: dict[bytes, int] = {}
         self._block_len: dict[int, int] = {}
-        self._typestore = typestore
-        self._msgtype = msgtype
-
-    def decode(self, raw: bytes | memoryview) -> JointStateSample:
-        """Decode one serialized message; DecodeError when neither path can."""
-        raw = bytes(raw)
-        try:
-            return self._fast(raw)
-        except (struct.error, IndexError, ValueError, UnicodeDecodeError):
-            self.fallbacks += 1
-            return self._slow(raw)
 
     def reset(self) -> None:
         """Forget the name lists seen so far (ids restart at 0); bounds memory per batch."""
@@ -186,24 +213,12 @@ class JointStateDecoder:
         return JointStateSample(stamp, self._names_id(names), *(a.tobytes() for a in arrays))
 
 
-class OdometryDecoder:
+class OdometryDecoder(MessageDecoder[OdometrySample]):
     """Decoder of one connection's Odometry messages (pose, twist; covariances skipped)."""
 
     def __init__(self, *, cdr: bool, typestore: Typestore, msgtype: str) -> None:
-        self.cdr = cdr
-        self.fallbacks = 0
+        super().__init__(cdr=cdr, typestore=typestore, msgtype=msgtype)
         self._offset = 0
-        self._typestore = typestore
-        self._msgtype = msgtype
-
-    def decode(self, raw: bytes | memoryview) -> OdometrySample:
-        """Decode one serialized message; DecodeError when neither path can."""
-        raw = bytes(raw)
-        try:
-            return self._fast(raw)
-        except (struct.error, ValueError):
-            self.fallbacks += 1
-            return self._slow(raw)
 
     def child_length_offset(self, raw: bytes) -> int:
         """Offset of the child_frame_id length field."""
