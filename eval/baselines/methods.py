@@ -86,6 +86,7 @@ class MatrixProfile:
         self.m = m
 
     def fit(self, runs: Sequence[np.ndarray]) -> MatrixProfile:
+        """Learn from training runs, each (L_r, C) standardised grid samples (`Method.fit`)."""
         require_module("stumpy", "stumpy")
         gap = np.full((self.m, runs[0].shape[1]), np.nan)
         # NaN gaps between runs: subsequences that straddle two runs are never matched.
@@ -96,6 +97,7 @@ class MatrixProfile:
         return self
 
     def score(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
+        """(L,) overall and (L, C) per-channel distances of run X (L, C) (`Method.score`)."""
         stumpy = require_module("stumpy", "stumpy")
         X = np.asarray(X, dtype=np.float64)
         L, C = X.shape
@@ -131,11 +133,13 @@ class DTWNearest:
         self.window = window
 
     def fit(self, runs: Sequence[np.ndarray]) -> DTWNearest:
+        """Learn from training runs, each (L_r, C) standardised grid samples (`Method.fit`)."""
         require_module("dtw", "dtw-python")
         self.references_ = [_fill(r) for r in runs]
         return self
 
     def score(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
+        """(L,) overall and (L, C) per-channel residuals of run X (L, C) (`Method.score`)."""
         dtw = require_module("dtw", "dtw-python")
         X = _fill(X)
         best: tuple[float, np.ndarray] | None = None
@@ -186,6 +190,7 @@ class WindowLOF:
         return w[:, :, :: self.step].reshape(w.shape[0], -1)
 
     def fit(self, runs: Sequence[np.ndarray]) -> WindowLOF:
+        """Learn from training runs, each (L_r, C) standardised grid samples (`Method.fit`)."""
         lof = require_module("pyod.models.lof", "pyod")
         windows = np.concatenate([self._windows(r) for r in runs if len(r) >= self.width])
         k = min(self.n_neighbors, len(windows) - 1)
@@ -193,6 +198,7 @@ class WindowLOF:
         return self
 
     def score(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
+        """(L,) outlier scores of run X (L, C), no per-channel score (`Method.score`)."""
         L = len(X)
         if self.width > L:
             return np.full(L, np.nan), None
