@@ -13,7 +13,7 @@ import importlib.abc
 import importlib.util
 import sys
 from collections.abc import Callable, Mapping
-from types import ModuleType
+from types import CodeType, ModuleType
 from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
@@ -52,7 +52,8 @@ class _MovedModules(importlib.abc.MetaPathFinder, importlib.abc.Loader):
         package, _, name = fullname.rpartition(".")
         if package != self.package or name not in self.moved:
             return None
-        return importlib.util.spec_from_loader(fullname, self)
+        new = importlib.util.find_spec(_absolute(self.package, self.moved[name]))
+        return importlib.util.spec_from_loader(fullname, self, origin=new.origin if new else None)
 
     def create_module(self, spec: ModuleSpec) -> ModuleType:
         name = spec.name.rpartition(".")[2]
@@ -60,6 +61,15 @@ class _MovedModules(importlib.abc.MetaPathFinder, importlib.abc.Loader):
 
     def exec_module(self, module: ModuleType) -> None:
         """Nothing to run: the module was imported under its new name."""
+
+    def get_code(self, fullname: str) -> CodeType | None:
+        """The new module's code, so that `python -m <old path>` runs it (runpy asks for it)."""
+        name = fullname.rpartition(".")[2]
+        spec = importlib.util.find_spec(_absolute(self.package, self.moved[name]))
+        loader = spec.loader if spec else None
+        return (
+            loader.get_code(spec.name) if isinstance(loader, importlib.abc.InspectLoader) else None
+        )
 
 
 def alias_moved_modules(package: str, moved: Mapping[str, str]) -> None:
