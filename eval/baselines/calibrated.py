@@ -40,7 +40,7 @@ from trajcheck.eval.baselines.methods import Method, make_method
 from trajcheck.eval.baselines.resample import grid_of, resample, to_samples
 from trajcheck.eval.detect.calibration import first_alarm, run_statistic, threshold_from_loo
 from trajcheck.eval.detect.estimator import MIN_TRAINING_RUNS, Detector
-from trajcheck.eval.detect.labels import ANOMALOUS, NORMAL, UNKNOWN
+from trajcheck.eval.detect.labels import ANOMALOUS, NORMAL, UNKNOWN, run_verdict
 from trajcheck.eval.errors import BaselineDataError, NotFittedError
 
 __all__ = [
@@ -212,11 +212,7 @@ class CalibratedBaseline:
             known = np.isfinite(score)
             anomalous = rs.value > self.threshold_
             known_fraction = float(known.mean()) if len(t) else 0.0
-            verdict = (
-                ANOMALOUS
-                if anomalous
-                else (UNKNOWN if known_fraction < self.min_known_fraction else NORMAL)
-            )
+            verdict = run_verdict(anomalous, known_fraction, self.min_known_fraction)
             label = np.where(~known, UNKNOWN, np.where(score > 1.0, ANOMALOUS, NORMAL))
             parts.append(pd.DataFrame({"run_id": run_id, "t": t, "score": score, "label": label}))
             rows.append(

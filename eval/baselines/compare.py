@@ -16,7 +16,7 @@ import numpy as np
 import pandas as pd
 
 from trajcheck.core.files import atomic_write
-from trajcheck.eval.baselines.calibrated import CalibratedBaseline, run_arrays
+from trajcheck.eval.baselines.calibrated import CALIBRATION_PARAMS, CalibratedBaseline, run_arrays
 from trajcheck.eval.engines.scores import META_FILE, RUNS_FILE, SAMPLES_DIR, write_meta
 from trajcheck.eval.report.metrics import RunTruth
 
@@ -31,15 +31,6 @@ __all__ = [
     "write_frame",
     "write_scores",
 ]
-
-#: The detector parameters a baseline takes over, so both decide runs the same way.
-CALIBRATION_PARAMS = (
-    "sample_alpha",
-    "false_alarm_rate",
-    "smooth_s",
-    "cap",
-    "min_known_fraction",
-)
 
 #: (metric key, column title, format) of the comparison table.
 COMPARISON_COLUMNS: tuple[tuple[str, str, str], ...] = (
@@ -117,7 +108,7 @@ def compare_scores(
     seed: int = 0,
 ) -> dict[str, dict[str, Any]]:
     """Report summaries per method; results: method -> `trajcheck.eval.report.render.Scores`."""
-    from trajcheck.eval.report.render import summarize
+    from trajcheck.eval.report import summarize
 
     return {
         name: summarize(scores, truth, scenarios, exclude=exclude, n_boot=n_boot, seed=seed)

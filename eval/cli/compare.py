@@ -70,7 +70,7 @@ def compare(
     """
     from rich.console import Console
 
-    from trajcheck.eval.experiment.pipeline import load_recipe, run_compare
+    from trajcheck.eval.experiment import load_recipe, run_compare
 
     chosen = parse_methods(methods)
     console = Console()

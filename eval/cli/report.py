@@ -82,7 +82,7 @@ def report(
     raises `typer.Exit(EXIT_FLAGGED)` when `flagged(...)`. A missing SCORES folder, lake or
     model file raises `ReportError` (an `EvalError`; `trajcheck` prints `Error: ...`).
     """
-    from trajcheck.eval.report.render import print_summary, report_from_paths, summary_json
+    from trajcheck.eval.report import print_summary, report_from_paths, summary_json
 
     result = report_from_paths(
         scores, out, lake=lake, model=model, figures=figures, n_boot=bootstrap, seed=seed

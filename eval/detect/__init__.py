@@ -16,7 +16,7 @@ from trajcheck.eval.detect.calibration import (
 from trajcheck.eval.detect.curve import GridCurve, horner, piece, sample_curve
 from trajcheck.eval.detect.estimator import MIN_TRAINING_RUNS, Detector, RunsLike
 from trajcheck.eval.detect.groups import COM_GROUP, COM_VELOCITY_GROUP, channel_groups, is_channel
-from trajcheck.eval.detect.labels import ANOMALOUS, LABELS, NORMAL, UNKNOWN, VERDICTS
+from trajcheck.eval.detect.labels import ANOMALOUS, LABELS, NORMAL, UNKNOWN, VERDICTS, run_verdict
 from trajcheck.eval.detect.local_stats import (
     CellSums,
     LocalStats,
@@ -64,6 +64,7 @@ __all__ = [
     "register_offset",
     "run_mean_statistic",
     "run_statistic",
+    "run_verdict",
     "sample_curve",
     "save",
     "score_frame",

@@ -7,7 +7,7 @@ order of the categorical dtype stored in SCORES (docs/method.md §5.6, §6.4), s
 
 from __future__ import annotations
 
-__all__ = ["ANOMALOUS", "LABELS", "NORMAL", "UNKNOWN", "VERDICTS"]
+__all__ = ["ANOMALOUS", "LABELS", "NORMAL", "UNKNOWN", "VERDICTS", "run_verdict"]
 
 NORMAL = "normal"
 """The run (sample) is explained by the model of normal behaviour."""
@@ -23,3 +23,11 @@ LABELS: tuple[str, str, str] = (NORMAL, ANOMALOUS, UNKNOWN)
 
 VERDICTS: tuple[str, str, str] = LABELS
 """A run's verdict: the same three words as a sample's label."""
+
+
+def run_verdict(anomalous: bool, known_fraction: float, min_known_fraction: float) -> str:
+    """A run's verdict (docs/method.md §6.4): an alarm wins; without one, a run the model
+    covers in fewer than `min_known_fraction` of its samples is unknown, otherwise normal."""
+    if anomalous:
+        return ANOMALOUS
+    return UNKNOWN if known_fraction < min_known_fraction else NORMAL

@@ -20,7 +20,7 @@ import torch
 from trajcheck.eval.detect.alignment import register_offset
 from trajcheck.eval.detect.calibration import first_alarm, run_mean_statistic, run_statistic
 from trajcheck.eval.detect.curve import GridCurve
-from trajcheck.eval.detect.labels import ANOMALOUS, LABELS, NORMAL, UNKNOWN
+from trajcheck.eval.detect.labels import LABELS, run_verdict
 from trajcheck.eval.detect.local_stats import LocalStats, predictive_score
 from trajcheck.eval.detect.projection import GroupedCurve, group_curve, project
 from trajcheck.eval.errors import MissingChannelsError
@@ -368,12 +368,7 @@ def _run_row(
     combined = max(rs.statistic / thr_w, rs.statistic_run / thr_r)
     anomalous = combined > 1.0
     known_fraction = float(np.isfinite(rs.score).mean()) if len(t) else 0.0
-    if anomalous:
-        verdict = ANOMALOUS
-    elif known_fraction < det.min_known_fraction:
-        verdict = UNKNOWN
-    else:
-        verdict = NORMAL
+    verdict = run_verdict(anomalous, known_fraction, det.min_known_fraction)
     top_channels, _ = _attribution(rs, det.channels_, anomalous, top)
     return {
         "run_id": run_id,

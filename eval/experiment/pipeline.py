@@ -26,10 +26,7 @@ import pandas as pd
 
 from trajcheck.core.files import write_text_atomic
 from trajcheck.core.jsonio import to_json
-from trajcheck.core.lazy import lazy_exports
 from trajcheck.eval.errors import EvalError
-from trajcheck.eval.experiment import plan as plan_module
-from trajcheck.eval.experiment import recipe as recipe_module
 from trajcheck.eval.experiment.plan import PlannedRun, plan_runs
 from trajcheck.eval.experiment.recipe import ROLES, Recipe
 
@@ -54,18 +51,6 @@ __all__ = [
     "score_into",
     "simulate_missing",
 ]
-
-#: Names this module held before recipes, the plan and the comparison got modules of their
-#: own (`trajcheck.eval.experiment.pipeline.load_recipe` still imports; prefer the package).
-__getattr__ = lazy_exports(
-    __name__,
-    {
-        **dict.fromkeys(recipe_module.__all__, recipe_module.__name__),
-        **dict.fromkeys(plan_module.__all__, plan_module.__name__),
-        "ComparisonResult": "trajcheck.eval.experiment.compare",
-        "run_compare": "trajcheck.eval.experiment.compare",
-    },
-)
 
 
 @dataclass

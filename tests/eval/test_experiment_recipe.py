@@ -154,12 +154,6 @@ OLD_NAMES = (
 
 def test_the_names_of_the_one_module_still_import() -> None:
     import trajcheck.eval.experiment as experiment
-    from trajcheck.eval.experiment import pipeline
 
     missing = [n for n in OLD_NAMES if n not in experiment.__all__ or not hasattr(experiment, n)]
     assert missing == []
-    # The pipeline module's names before the split, from their new modules.
-    assert pipeline.load_recipe is experiment.load_recipe
-    assert pipeline.run_compare is experiment.run_compare
-    with pytest.raises(AttributeError, match="no attribute 'nope'"):
-        _ = pipeline.nope
