@@ -5,6 +5,12 @@ model was fitted on (robot, behaviour, lake schema version, run ids, channels, s
 options; the tensors hold the curve, the residual distribution and the calibration. The bytes
 are deterministic (sorted keys, no timestamps), so their SHA-256 identifies the model: SCORES
 records it to skip runs already scored by the same model.
+
+Integrity: the header's `sha256` field is `model.io.content_digest` over the other header fields,
+each tensor's name and bytes, and each tensor's dtype and shape. `load` recomputes it and refuses
+a file whose contents give another (a flipped bit in a tensor, an edited header field or
+threshold), before the caller writes anything. Version 1 files (without the digest) are refused
+with a message to refit.
 """
 
 from __future__ import annotations
@@ -22,6 +28,7 @@ from trajcheck.core.files import write_bytes_atomic
 from trajcheck.eval.detect.curve import GridCurve
 from trajcheck.eval.detect.local_stats import LocalStats
 from trajcheck.eval.errors import DetectorFileError
+from trajcheck.model.io import content_digest
 
 if TYPE_CHECKING:
     from trajcheck.eval.detect.estimator import Detector
@@ -29,7 +36,7 @@ if TYPE_CHECKING:
 __all__ = ["FORMAT", "FORMAT_VERSION", "load", "save", "to_bytes"]
 
 FORMAT = "trajcheck.detector"
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
 _KEY = "trajcheck.detector"
 
 
@@ -80,10 +87,23 @@ def _tensors(det: Detector) -> dict[str, torch.Tensor]:
     return {k: v.detach().cpu().contiguous() for k, v in out.items()}
 
 
+def digest(tensors: dict[str, torch.Tensor], head: dict[str, Any]) -> str:
+    """Hex SHA-256 of a detector file's contents: the value of its header's `sha256` field.
+
+    `model.io.content_digest` over the header fields (but `sha256`) plus each tensor's dtype and
+    shape, and each tensor's name and bytes; `head` is the header as JSON reads it back.
+    """
+    layout = {k: [str(v.dtype), list(v.shape)] for k, v in tensors.items()}
+    return content_digest(tensors, {**head, "tensor_layout": layout})
+
+
 def to_bytes(det: Detector) -> bytes:
     """The model file's bytes (deterministic for a given fitted detector)."""
-    meta = {_KEY: json.dumps(_header(det), sort_keys=True, allow_nan=True)}
-    return st_save(_tensors(det), metadata=meta)
+    tensors = _tensors(det)
+    head = json.loads(json.dumps(_header(det), allow_nan=True))  # the header as load sees it
+    head["sha256"] = digest(tensors, head)
+    meta = {_KEY: json.dumps(head, sort_keys=True, allow_nan=True)}
+    return st_save(tensors, metadata=meta)
 
 
 def save(det: Detector, path: Path) -> Path:
@@ -91,10 +111,8 @@ def save(det: Detector, path: Path) -> Path:
     return write_bytes_atomic(path, to_bytes(det))
 
 
-def load(path: Path, *, device: str | torch.device | None = None) -> Detector:
-    """Read a detector file; raises DetectorFileError naming the file and the problem."""
-    from trajcheck.eval.detect.estimator import Detector
-
+def _read(path: Path) -> tuple[dict[str, Any], dict[str, torch.Tensor]]:
+    """The header (parsed JSON) and the tensors (CPU) of the detector file at `path`."""
     if not path.is_file():
         raise DetectorFileError(f"{path}: no such model file")
     try:
@@ -109,6 +127,13 @@ def load(path: Path, *, device: str | torch.device | None = None) -> Detector:
         head = json.loads(meta[_KEY])
     except json.JSONDecodeError as err:
         raise DetectorFileError(f"{path}: unreadable {_KEY!r} header ({err})") from err
+    if not isinstance(head, dict):
+        raise DetectorFileError(f"{path}: the {_KEY!r} header is not a JSON object")
+    return head, tensors
+
+
+def _check(path: Path, head: dict[str, Any], tensors: dict[str, torch.Tensor]) -> None:
+    """Refuse another format, another format version, or contents that fail the digest."""
     if head.get("format") != FORMAT:
         raise DetectorFileError(f"{path}: format {head.get('format')!r}, expected {FORMAT!r}")
     if head.get("format_version") != FORMAT_VERSION:
@@ -116,6 +141,24 @@ def load(path: Path, *, device: str | torch.device | None = None) -> Detector:
             f"{path}: detector format version {head.get('format_version')!r}, this trajcheck "
             f"reads version {FORMAT_VERSION}; refit the model with `trajcheck fit`"
         )
+    if not isinstance(head.get("sha256"), str):
+        raise DetectorFileError(f"{path}: header has no 'sha256' checksum; refit the model")
+    if head["sha256"] != digest(tensors, head):
+        raise DetectorFileError(
+            f"{path}: checksum does not match the contents (file edited or corrupt); "
+            "refit the model or restore the file"
+        )
+
+
+def _build(
+    path: Path,
+    head: dict[str, Any],
+    tensors: dict[str, torch.Tensor],
+    device: str | torch.device | None,
+) -> Detector:
+    """A Detector holding the checked header's fields and tensors (not yet rebuilt)."""
+    from trajcheck.eval.detect.estimator import Detector
+
     try:
         det = Detector(**head["params"], device=device)
         det.channels_ = list(head["channels"])
@@ -158,6 +201,18 @@ def load(path: Path, *, device: str | torch.device | None = None) -> Detector:
         det.rho_ = tensors.get("rho")
     except (KeyError, TypeError, IndexError) as err:
         raise DetectorFileError(f"{path}: incomplete detector file (missing {err})") from err
+    return det
+
+
+def load(path: Path, *, device: str | torch.device | None = None) -> Detector:
+    """Read a detector file; raises DetectorFileError naming the file and the problem.
+
+    The checks (format, version, the `sha256` digest, shapes) all run here, so a caller that
+    loads the model before writing anything writes nothing for a damaged file.
+    """
+    head, tensors = _read(path)
+    _check(path, head, tensors)
+    det = _build(path, head, tensors, device)
     if len(det.channels_) != det.mean_.shape[0] or det.curve_.value.shape[1] != len(det.channels_):
         raise DetectorFileError(
             f"{path}: header lists {len(det.channels_)} channels but the tensors hold "

@@ -14,7 +14,7 @@ import torch
 from scipy import stats
 
 from trajcheck.eval.detect.estimator import Detector
-from trajcheck.eval.detect.model_file import FORMAT_VERSION
+from trajcheck.eval.detect.model_file import FORMAT_VERSION, digest
 from trajcheck.eval.errors import (
     DetectorFileError,
     MissingChannelsError,
@@ -322,11 +322,68 @@ def test_bad_model_files_are_refused(tmp_path, trained: Detector) -> None:
     head["format_version"] = FORMAT_VERSION + 1
     newer = tmp_path / "newer.safetensors"
     save_file(tensors, str(newer), metadata={"trajcheck.detector": json.dumps(head)})
-    with pytest.raises(DetectorFileError, match="format version 2, this trajcheck reads"):
+    newer_msg = f"version {FORMAT_VERSION + 1}, this trajcheck reads version {FORMAT_VERSION};"
+    with pytest.raises(DetectorFileError, match=newer_msg):
         Detector.load(newer)
     del tensors["stats.cov"]
     head["format_version"] = FORMAT_VERSION
+    head["sha256"] = digest(tensors, head)  # a consistent file that lacks a tensor
     broken = tmp_path / "broken.safetensors"
     save_file(tensors, str(broken), metadata={"trajcheck.detector": json.dumps(head)})
     with pytest.raises(DetectorFileError, match="incomplete detector file"):
         Detector.load(broken)
+
+
+def _tensor_span(raw: bytes, name: str) -> tuple[int, int]:
+    """Absolute byte range of tensor `name` inside a safetensors file's bytes."""
+    n = int.from_bytes(raw[:8], "little")
+    a, b = json.loads(raw[8 : 8 + n])[name]["data_offsets"]
+    return 8 + n + a, 8 + n + b
+
+
+def _rewrite_header(src: Path, dst: Path, edit) -> Path:
+    """Copy a detector file with its JSON header edited by `edit(head)`; tensors unchanged."""
+    from safetensors import safe_open
+    from safetensors.torch import save_file
+
+    with safe_open(str(src), framework="pt") as fh:
+        head = json.loads(fh.metadata()["trajcheck.detector"])
+        tensors = {k: fh.get_tensor(k) for k in fh.keys()}  # noqa: SIM118
+    edit(head)
+    save_file(tensors, str(dst), metadata={"trajcheck.detector": json.dumps(head)})
+    return dst
+
+
+def test_tampered_model_files_fail_the_checksum(tmp_path: Path, trained: Detector) -> None:
+    path = trained.save(tmp_path / "m.safetensors")
+    raw = path.read_bytes()
+    assert json.loads(raw[8 : 8 + int.from_bytes(raw[:8], "little")])["__metadata__"]
+    bit = bytearray(raw)
+    a, b = _tensor_span(raw, "stats.precision")
+    bit[(a + b) // 2] ^= 0x01  # one flipped bit in a tensor
+    (tmp_path / "bit.safetensors").write_bytes(bit)
+    renamed = bytearray(raw)
+    i = raw.index(b"r_leg_kny", raw.index(b"groups"))
+    renamed[i + 5] = 0x7F  # the group silently renamed r_leg\x7fkny; same length
+    (tmp_path / "renamed.safetensors").write_bytes(renamed)
+    _rewrite_header(path, tmp_path / "threshold.safetensors", lambda h: h.update(threshold=99.0))
+    for name in ("bit", "renamed", "threshold"):
+        bad = tmp_path / f"{name}.safetensors"
+        with pytest.raises(DetectorFileError, match="checksum does not match") as err:
+            Detector.load(bad)
+        assert str(bad) in str(err.value)
+    assert Detector.load(path).hash_ == trained.hash_  # the untouched file still loads
+
+
+def test_old_version_model_files_are_refused_with_refit(tmp_path: Path, trained: Detector) -> None:
+    def to_v1(head: dict) -> None:
+        head["format_version"] = 1
+        del head["sha256"]
+
+    old = _rewrite_header(trained.save(tmp_path / "m.safetensors"), tmp_path / "v1.st", to_v1)
+    with pytest.raises(DetectorFileError) as err:
+        Detector.load(old)
+    assert str(err.value) == (
+        f"{old}: detector format version 1, this trajcheck reads version {FORMAT_VERSION}; "
+        "refit the model with `trajcheck fit`"
+    )
