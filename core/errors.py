@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-__all__ = ["CoreError", "KinematicsError", "TomlFileError"]
+__all__ = ["CoreError", "KinematicsError", "ParquetChecksumError", "TomlFileError"]
 
 
 class CoreError(Exception):
@@ -11,6 +11,10 @@ class CoreError(Exception):
 
 class KinematicsError(CoreError, ValueError):
     """Bad input to the kinematics (array shapes, an unreadable robot description)."""
+
+
+class ParquetChecksumError(CoreError, OSError):
+    """A Parquet file's page checksums do not match its bytes (damaged after it was written)."""
 
 
 class TomlFileError(CoreError, ValueError):
