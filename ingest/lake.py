@@ -1,4 +1,8 @@
-"""Read access to a lake: the runs table and one run's samples at a time."""
+"""Read access to a lake: the runs table and one run's samples at a time.
+
+Every page read is checked against its checksum (`core.parquet`): a damaged lake file is a
+`ParquetChecksumError` naming it.
+"""
 
 from __future__ import annotations
 
@@ -10,6 +14,7 @@ import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from trajcheck.core import parquet
 from trajcheck.ingest.errors import LakeError, RunNotFoundError
 from trajcheck.ingest.layout import RUNS, RUNS_SCHEMA, SAMPLES, runs_file, samples_dir
 
@@ -44,7 +49,7 @@ class Lake:
         """
         ids = self.run_ids()
         if ids:
-            tables = [pq.read_table(runs_file(self.path, i), schema=RUNS_SCHEMA) for i in ids]
+            tables = [parquet.read_table(runs_file(self.path, i), schema=RUNS_SCHEMA) for i in ids]
             df = pa.concat_tables(tables).to_pandas()
         else:
             df = RUNS_SCHEMA.empty_table().to_pandas()
@@ -66,7 +71,7 @@ class Lake:
         seen: dict[str, None] = {}
         for run_id in ids:
             self._check(run_id)
-            row = pq.read_table(runs_file(self.path, run_id), columns=["channels"])
+            row = parquet.read_table(runs_file(self.path, run_id), columns=["channels"])
             seen.update(dict.fromkeys(json.loads(row["channels"][0].as_py())))
         return list(seen)
 
@@ -88,7 +93,7 @@ class Lake:
             missing = [c for c in cols if c not in have]
             if missing:
                 raise LakeError(f"{self.path}: run {run_id!r} has no column {missing[0]!r}")
-        table = pa.concat_tables([pq.read_table(p, columns=cols) for p in parts])
+        table = pa.concat_tables([parquet.read_table(p, columns=cols) for p in parts])
         df = table.to_pandas()
         return df.sort_values("t", kind="stable", ignore_index=True)
 

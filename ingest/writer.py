@@ -3,9 +3,12 @@
 Pieces (sorted, cleaned stretches of a run) are written one at a time to a staging folder
 inside the lake, so memory stays bounded by one piece. At commit, pieces whose time ranges
 overlap (stamps out of order across a piece boundary) are merged and re-sorted, the `t`
-column is made relative to the run's first sample, the samples folder is renamed into
-`samples/`, and the runs/ row is renamed into `runs/` last: the commit marker. A per-run
-`flock` makes concurrent ingests of the same source safe; different runs never contend.
+column is made relative to the run's first sample, the samples folder is renamed to
+`_staging/run_id=<id>`, the runs/ row is renamed into `runs/` (the commit marker), and the
+samples folder is renamed into `samples/` last, so Hive readers of `samples/` only ever see
+committed runs (see `trajcheck.ingest.layout`). A per-run `flock` makes concurrent ingests of
+the same source safe; different runs never contend.
+Every Parquet file is written with page checksums and read back verified (`core.parquet`).
 """
 
 from __future__ import annotations
@@ -22,13 +25,15 @@ from pathlib import Path
 
 import numpy as np
 import pyarrow as pa
-import pyarrow.parquet as pq
 
+from trajcheck.core import parquet
 from trajcheck.ingest.layout import (
     LOCKS,
+    PARTITION,
     RUNS_SCHEMA,
     SAMPLES,
     STAGING,
+    pending_dir,
     runs_file,
     samples_dir,
     samples_schema,
@@ -85,7 +90,7 @@ class RunWriter:
         if self._t0 is None:
             self._t0 = int(t_ns[0])
         path = self.stage / "samples" / f"piece-{len(self._pieces):05d}.parquet"
-        pq.write_table(self._table(t_ns, values, self._t0), path, use_dictionary=False)
+        parquet.write_table(self._table(t_ns, values, self._t0), path, use_dictionary=False)
         self._pieces.append(_PieceFile(path, int(t_ns[0]), int(t_ns[-1]), int(t_ns.size)))
 
     def _table(self, t_ns: np.ndarray, values: np.ndarray, t0: int) -> pa.Table:
@@ -111,13 +116,13 @@ class RunWriter:
         t_end = max(p.t_max for p in self._pieces)
         if t_start != self._t0:  # an earlier sample turned up after the first piece
             for p in self._pieces:
-                tbl = pq.read_table(p.path)
+                tbl = parquet.read_table(p.path)
                 vals = (
                     np.column_stack([tbl[c].to_numpy(zero_copy_only=False) for c in self.channels])
                     if self.channels
                     else np.empty((tbl.num_rows, 0))
                 )
-                pq.write_table(
+                parquet.write_table(
                     self._table(tbl["t_ns"].to_numpy(), vals, t_start), p.path, use_dictionary=False
                 )
             self._t0 = t_start
@@ -126,7 +131,7 @@ class RunWriter:
         intervals = []
         last: int | None = None
         for i, p in enumerate(self._pieces):
-            t = pq.read_table(p.path, columns=["t_ns"])["t_ns"].to_numpy()
+            t = parquet.read_table(p.path, columns=["t_ns"])["t_ns"].to_numpy()
             if last is not None:
                 intervals.append(np.array([t[0] - last]))
             intervals.append(np.diff(t))
@@ -152,7 +157,7 @@ class RunWriter:
             if len(group) == 1:
                 out.append(group[0])
                 continue
-            tbl = pa.concat_tables([pq.read_table(p.path) for p in group])
+            tbl = pa.concat_tables([parquet.read_table(p.path) for p in group])
             t_ns = tbl["t_ns"].to_numpy()
             vals = np.column_stack(
                 [tbl[c].to_numpy(zero_copy_only=False).astype(np.float64) for c in self.channels]
@@ -161,7 +166,7 @@ class RunWriter:
             for p in group:
                 p.path.unlink()
             path = group[0].path
-            pq.write_table(
+            parquet.write_table(
                 self._table(t_ns, vals, self._t0 or int(t_ns[0])), path, use_dictionary=False
             )
             out.append(_PieceFile(path, int(t_ns[0]), int(t_ns[-1]), int(t_ns.size)))
@@ -170,7 +175,7 @@ class RunWriter:
     def commit(self, runs_row: dict[str, object]) -> bool:
         """Publish the run; False (and nothing changed) when it was already in the lake."""
         row = pa.Table.from_pylist([runs_row], schema=RUNS_SCHEMA)
-        pq.write_table(row, self.stage / "run.parquet")
+        parquet.write_table(row, self.stage / "run.parquet")
         (self.lake / SAMPLES).mkdir(exist_ok=True)
         marker = runs_file(self.lake, self.run_id)
         marker.parent.mkdir(exist_ok=True)
@@ -179,12 +184,16 @@ class RunWriter:
                 self.abort()
                 return False
             dest = samples_dir(self.lake, self.run_id)
-            if dest.exists():  # left by an ingest killed between the two renames
-                shutil.rmtree(dest)
+            pending = pending_dir(self.lake, self.run_id)
+            for left in (dest, pending):  # left by an ingest killed before its commit
+                if left.exists():
+                    shutil.rmtree(left)
             self.hook("before_samples_rename")
-            os.rename(self.stage / "samples", dest)
+            os.rename(self.stage / "samples", pending)
             self.hook("before_runs_rename")
-            os.replace(self.stage / "run.parquet", marker)
+            os.replace(self.stage / "run.parquet", marker)  # the commit
+            self.hook("before_samples_publish")
+            os.rename(pending, dest)
         self.abort()
         return True
 
@@ -207,32 +216,54 @@ def run_lock(lake: Path, run_id: str) -> Iterator[None]:
 
 
 def sweep(lake: Path) -> int:
-    """Remove work left by killed ingests: dead staging folders and uncommitted samples.
+    """Finish or remove work left by killed ingests; how many leftovers were handled.
 
-    Returns how many leftovers were removed. Safe while other ingests run: a staging folder
-    is removed only when its process is gone, a samples folder only under its run's lock.
+    A committed run's samples still in `_staging/run_id=<id>` are renamed into samples/; dead
+    staging folders and samples of runs that never committed are removed. Safe while other
+    ingests run: a staging folder is removed only when its process is gone, anything of a run
+    only under that run's lock. Best effort: a leftover that cannot be touched (a read-only
+    lake) stays, invisible to readers, for a later sweep.
     """
     removed = 0
     staging = lake / STAGING
-    if staging.is_dir():
-        for d in staging.iterdir():
-            parts = d.name.split(".")
-            if len(parts) == 3 and parts[1].isdigit() and not _alive(int(parts[1])):
-                shutil.rmtree(d, ignore_errors=True)
-                removed += 1
-    samples = lake / SAMPLES
-    if samples.is_dir():
-        for d in samples.iterdir():
-            if not d.name.startswith("run_id="):
-                continue
-            run_id = d.name.split("=", 1)[1]
-            if runs_file(lake, run_id).exists():
-                continue
-            with run_lock(lake, run_id):
-                if d.exists() and not runs_file(lake, run_id).exists():
-                    shutil.rmtree(d)
-                    removed += 1
+    for d in _entries(staging):
+        if d.name.startswith(f"{PARTITION}="):
+            removed += _settle(lake, d.name.split("=", 1)[1])
+            continue
+        parts = d.name.split(".")
+        if len(parts) == 3 and parts[1].isdigit() and not _alive(int(parts[1])):
+            shutil.rmtree(d, ignore_errors=True)
+            removed += 1
+    for d in _entries(lake / SAMPLES):
+        run_id = d.name.split("=", 1)[1] if d.name.startswith(f"{PARTITION}=") else None
+        if run_id is not None and not runs_file(lake, run_id).exists():
+            removed += _settle(lake, run_id)
     return removed
+
+
+def _entries(folder: Path) -> list[Path]:
+    try:
+        return sorted(folder.iterdir()) if folder.is_dir() else []
+    except OSError:
+        return []
+
+
+def _settle(lake: Path, run_id: str) -> int:
+    """Under the run's lock: publish a committed run's pending samples, drop uncommitted ones."""
+    pending, dest = pending_dir(lake, run_id), samples_dir(lake, run_id)
+    try:
+        with run_lock(lake, run_id):
+            committed = runs_file(lake, run_id).exists()
+            if committed and pending.exists() and not dest.exists():
+                os.rename(pending, dest)
+                return 1
+            stale = [pending] if committed else [pending, dest]
+            gone = [d for d in stale if d.exists()]
+            for d in gone:
+                shutil.rmtree(d)
+            return len(gone)
+    except OSError:
+        return 0
 
 
 def _alive(pid: int) -> bool:
