@@ -2,11 +2,16 @@
 
     LAKE/samples/run_id=<id>/part-00000.parquet ...   one row per sample (Hive partition)
     LAKE/runs/<id>.parquet                            one row per run: the commit marker
-    LAKE/_staging/                                    work in progress (readers skip `_`)
+    LAKE/_staging/<id>.<pid>.<random>/                one ingest's work in progress
+    LAKE/_staging/run_id=<id>/                        a run's samples on their way to samples/
     LAKE/_locks/<id>.lock                             per-run commit lock (flock)
 
-A run is in the lake when, and only when, its runs/ file exists; that file is renamed into
-place last, so a reader never sees half a run through the runs table.
+A run is in the lake when, and only when, its runs/ file exists. Under the run's lock the staged
+samples are renamed to `_staging/run_id=<id>` (no reader looks there), the runs/ file is renamed
+into place (the commit), and the samples folder is renamed into samples/ last: a plain Hive
+reader of samples/ never sees a run that runs/ does not have. A process killed between the last
+two renames leaves a committed run whose samples wait in `_staging/`; `Lake.read_run` reads them
+there, and the next ingest's sweep finishes the rename.
 """
 
 from __future__ import annotations
@@ -66,6 +71,11 @@ RUNS_SCHEMA = pa.schema(
 def samples_dir(lake: Path, run_id: str) -> Path:
     """LAKE/samples/run_id=<id>."""
     return lake / SAMPLES / f"{PARTITION}={run_id}"
+
+
+def pending_dir(lake: Path, run_id: str) -> Path:
+    """LAKE/_staging/run_id=<id>: a run's samples between the commit and their last rename."""
+    return lake / STAGING / f"{PARTITION}={run_id}"
 
 
 def runs_file(lake: Path, run_id: str) -> Path:
