@@ -21,6 +21,7 @@ __all__ = [
     "EmptySelectionError",
     "EvalError",
     "IncompatibleModelError",
+    "JobError",
     "MissingChannelsError",
     "NotFittedError",
     "RayConnectError",
@@ -90,6 +91,10 @@ class ReportError(EvalError, ValueError):
 
 class RecipeError(EvalError, ValueError):
     """A recipe file is missing, not TOML, or has a field that is wrong."""
+
+
+class JobError(EvalError, ValueError):
+    """A job file (`trajcheck run`) is missing, not TOML, or has a field that is wrong."""
 
 
 class BaselineDataError(EvalError, ValueError):
