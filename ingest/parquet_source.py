@@ -1,5 +1,9 @@
 """Read Parquet inputs: a wide layout (time plus channel columns) or a long layout
-(`run, t, joint, position, velocity, effort`), with configurable column names."""
+(`run, t, joint, position, velocity, effort`), with configurable column names.
+
+Pages that carry a CRC are verified as they are read (`core.parquet`): damaged bytes are a
+CorruptSourceError naming the file. A file whose pages carry none ingests with
+`NO_CHECKSUM_NOTE` in its runs' notes."""
 
 from __future__ import annotations
 
@@ -10,8 +14,8 @@ from dataclasses import dataclass, field
 import numpy as np
 import pyarrow as pa
 import pyarrow.compute as pc
-import pyarrow.parquet as pq
 
+from trajcheck.core import parquet
 from trajcheck.ingest.channels import BASE_FIELDS, FIELDS, Piece
 from trajcheck.ingest.clean import MISSING
 from trajcheck.ingest.errors import CorruptSourceError, MappingError, ParquetSchemaError
@@ -21,6 +25,8 @@ from trajcheck.ingest.sources import Source
 TRUTH_KEY = b"trajcheck.truth"
 WIDE = "parquet-wide"
 LONG = "parquet-long"
+#: A run's note when its source file's pages carry no CRC (`core.parquet.has_page_checksums`).
+NO_CHECKSUM_NOTE = "source Parquet file has no page checksums: its bytes could not be verified"
 
 
 @dataclass(frozen=True)
@@ -88,7 +94,8 @@ class ParquetSource:
         self.rows_per_piece = rows_per_piece
         path = source.path
         try:
-            self.file = pq.ParquetFile(path)
+            self.file = parquet.ParquetFile(path)  # pages with a CRC are verified
+            self.notes = [] if parquet.has_page_checksums(path) else [NO_CHECKSUM_NOTE]
             self.schema = self.file.schema_arrow
         except (pa.ArrowException, OSError) as err:
             raise CorruptSourceError(f"{path}: not a readable Parquet file: {err}") from err
@@ -166,7 +173,7 @@ class ParquetSource:
                 f"{self.source.path}: wide Parquet has no `<joint>{m.separator}position|velocity|"
                 f"effort` column; columns: {self.schema.names[:12]} (use the mapping options)"
             )
-        notes: list[str] = []
+        notes: list[str] = list(self.notes)
         profile = resolve_profile(self.profile, joints, notes)
         index = profile.index_map()
         outside = [j for j in joints if j not in index]
@@ -254,7 +261,7 @@ class ParquetSource:
         self, key: str, t_ns: np.ndarray, jn: np.ndarray, values: np.ndarray
     ) -> ParquetRun:
         names = list(dict.fromkeys(jn.tolist()))
-        notes: list[str] = []
+        notes: list[str] = list(self.notes)
         profile = resolve_profile(self.profile, names, notes)
         index = profile.index_map()
         J = len(profile.joint_names)

@@ -18,16 +18,6 @@ def _table(n: int = 20_000) -> pa.Table:
     return pa.table({"t": np.arange(n, dtype=np.float64), "x": rng.normal(size=n)})
 
 
-def flip_data_page(path: Path, column: int = 1, n: int = 64) -> None:
-    """Invert `n` bytes in the middle of column `column`'s first chunk (inside a data page)."""
-    col = pq.read_metadata(path).row_group(0).column(column)
-    start = col.dictionary_page_offset if col.has_dictionary_page else col.data_page_offset
-    raw = bytearray(path.read_bytes())
-    mid = start + col.total_compressed_size // 2
-    raw[mid : mid + n] = bytes(b ^ 0xFF for b in raw[mid : mid + n])
-    path.write_bytes(raw)
-
-
 def test_written_files_carry_checksums_and_foreign_ones_are_told_apart(tmp_path: Path) -> None:
     ours, theirs = tmp_path / "ours.parquet", tmp_path / "theirs.parquet"
     parquet.write_table(_table(), ours, compression="zstd", row_group_size=5000)
@@ -39,7 +29,7 @@ def test_written_files_carry_checksums_and_foreign_ones_are_told_apart(tmp_path:
     assert parquet.ParquetFile(theirs).read().equals(_table())
 
 
-def test_flipped_bytes_in_a_data_page_name_the_file(tmp_path: Path) -> None:
+def test_flipped_bytes_in_a_data_page_name_the_file(tmp_path: Path, flip_data_page) -> None:
     folder = tmp_path / "samples" / "run_id=a"
     folder.mkdir(parents=True)
     good, bad = folder / "part-0.parquet", folder / "part-1.parquet"
