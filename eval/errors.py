@@ -24,6 +24,7 @@ __all__ = [
     "JobError",
     "MissingChannelsError",
     "NotFittedError",
+    "OutputFolderError",
     "RayConnectError",
     "RayEngineError",
     "RayNotInstalledError",
@@ -59,6 +60,10 @@ class IncompatibleModelError(EvalError, ValueError):
 
 class DetectorFileError(EvalError, ValueError):
     """A model file is unreadable, not a trajcheck detector, or of another format version."""
+
+
+class OutputFolderError(EvalError, ValueError):
+    """An output folder (SCORES) is inside a lake, or the lake is inside it."""
 
 
 class RayEngineError(EvalError, RuntimeError):
