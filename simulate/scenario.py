@@ -11,8 +11,12 @@
     [recording]
     rate_hz = 200.0
 
-Every field is checked before anything runs; an error names the file, the field and what was
-expected. `load_scenario("normal")` reads `datasets/scenarios/normal.toml`.
+Every field is checked before anything runs; an error names the file, the table, the field and
+what was expected. The name becomes part of file names, so it must be a plain file name
+(`check_file_name`); every number must lie in its physical range (`RANGES`, one table: fault
+values, fault fields, [recording], [gait], steps), e.g.
+"my.toml: faults[0]: value 1e+300 out of range [0.05, 20] for link_mass_scale (scale)".
+`load_scenario("normal")` reads `datasets/scenarios/normal.toml`.
 """
 
 from __future__ import annotations
@@ -20,7 +24,7 @@ from __future__ import annotations
 import math
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 from trajcheck.core.datasets import datasets_dir
 from trajcheck.core.robot import JOINT_NAMES, LINK_NAMES
@@ -30,9 +34,13 @@ from trajcheck.simulate.gait import GaitParams
 
 __all__ = [
     "FAULT_KINDS",
+    "MAX_NAME_BYTES",
+    "RANGES",
     "Fault",
+    "Range",
     "RecordingOptions",
     "Scenario",
+    "check_file_name",
     "load_scenario",
     "parse_scenario",
     "scenario_dir",
@@ -49,7 +57,75 @@ FAULT_KINDS: dict[str, tuple[tuple[str, ...], tuple[str, ...]]] = {
     "trip": ((), ("step", "height_m", "length_m", "width_m")),
     "push": (("value",), ("duration_s",)),
 }
-_NONNEGATIVE = {"joint_damping", "joint_friction", "encoder_noise", "effort_gain"}
+
+
+class Range(NamedTuple):
+    """The closed interval [low, high] a scenario number must lie in, its unit and why."""
+
+    low: float
+    high: float
+    unit: str
+    why: str
+
+
+#: The physical range of every number a scenario holds, by table: "value" (a fault's `value`,
+#: by fault kind), "faults" (the other fault fields), "recording", "gait" and "scenario" (the
+#: top level). Some bounds depend on the scenario itself: a fault's onset_s is at most the walk's
+#: length (GaitParams.duration_s) and a trip's step at most `steps`; start_offset_max_s plus
+#: truncate_max_s must stay below the walk's length, and jitter_s at most a tenth of the sample
+#: interval (0.1 / rate_hz: two stamps swap only at 7 sigma, so the clock never collapses them).
+#: The robot: 90.7 kg, legs 0.80 m long (thigh 0.377 m + shin 0.422 m), pelvis 0.88 m high,
+#: joint effort limits 5-400 N m.
+RANGES: dict[str, dict[str, Range]] = {
+    "value": {
+        "link_mass_scale": Range(0.05, 20.0, "scale", "20 times lighter to 20 times heavier"),
+        "joint_damping": Range(0.0, 500.0, "N m s/rad", "at 1 rad/s, above the largest effort"),
+        "joint_friction": Range(0.0, 400.0, "N m", "the largest effort limit: a locked joint"),
+        "encoder_bias": Range(-math.pi, math.pi, "rad", "half a turn either way"),
+        "encoder_noise": Range(0.0, 1.0, "rad", "std; beyond, the reading holds no angle"),
+        "effort_gain": Range(0.0, 100.0, "factor", "0 a dead sensor, 100 a N m / N cm mix-up"),
+        "push": Range(-2000.0, 2000.0, "N", "about 2.2 g on the 90.7 kg robot"),
+    },
+    "faults": {
+        "onset_s": Range(0.0, math.inf, "s", "0 to the walk's length"),
+        "duration_s": Range(0.001, 5.0, "s", "one physics step (1 ms) to 5 s"),
+        "step": Range(1, 50, "swing", "a swing of the walk: 1 to steps"),
+        "height_m": Range(0.005, 0.5, "m", "5 mm to about knee height"),
+        "length_m": Range(0.005, 1.0, "m", "5 mm to a stride and more"),
+        "width_m": Range(0.005, 2.0, "m", "5 mm to far wider than both feet"),
+    },
+    "recording": {
+        "rate_hz": Range(1.0, 1000.0, "Hz", "the simulation steps at 1 kHz"),
+        "drop_prob": Range(0.0, 0.9, "", "per sample; at 0.9 one sample in ten is left"),
+        "burst_prob": Range(0.0, 0.5, "", "per sample; a burst loses burst_mean samples"),
+        "burst_mean": Range(1.0, 10_000.0, "samples", "a geometric mean is >= 1; 10 s at 1 kHz"),
+        "jitter_s": Range(0.0, 0.1, "s", "std; at most a tenth of 1 / rate_hz: stamps keep order"),
+        "log_delay_s": Range(0.0, 1.0, "s", "a logger a second behind"),
+        "log_delay_jitter_s": Range(0.0, 0.1, "s", "std of that delay"),
+        "start_offset_max_s": Range(0.0, 10.0, "s", "with truncate_max_s: below the walk"),
+        "truncate_max_s": Range(0.0, 10.0, "s", "with start_offset_max_s: below the walk"),
+        "position_noise": Range(0.0, 0.1, "rad", "std; 5.7 degrees"),
+        "velocity_noise": Range(0.0, 10.0, "rad/s", "std; faster than any joint moves"),
+        "effort_noise": Range(0.0, 100.0, "N m", "std; a quarter of the largest effort"),
+        "base_noise": Range(0.0, 0.1, "m", "std; 10 cm"),
+        "epoch_ns": Range(0, 4_102_444_800_000_000_000, "ns", "1970 to 2100 (UTC): int64 room"),
+    },
+    "gait": {
+        "step_length": Range(0.0, 0.5, "m", "0.80 m legs reach 0.28 m fore and aft"),
+        "single_s": Range(0.1, 5.0, "s", "a tenth of a second to a slow step"),
+        "double_s": Range(0.1, 5.0, "s", "a tenth of a second to a long pause"),
+        "swing_height": Range(0.0, 0.3, "m", "up to well over a stair's rise"),
+        "stand_start_s": Range(0.1, 10.0, "s", "keep >= 1.5 s: the ZMP preview looks 1.6 s ahead"),
+        "stand_end_s": Range(0.1, 10.0, "s", "a tenth of a second to 10 s"),
+    },
+    "scenario": {
+        "steps": Range(1, 50, "steps", "1 to 50 steps: 7.5 m at 0.15 m"),
+    },
+}
+
+#: The longest name (bytes of UTF-8) a scenario may have: names become file names
+#: (`<name>_seed<S>.<ext>`, `<file>.truth.json`), which most file systems cap at 255 bytes.
+MAX_NAME_BYTES = 64
 
 
 @dataclass(frozen=True)
@@ -112,7 +188,8 @@ class RecordingOptions:
 
 @dataclass(frozen=True)
 class Scenario:
-    """A parsed, validated scenario."""
+    """A parsed, validated scenario. Its name is a plain file name (`check_file_name`), even
+    for one built in code: runs are written to files named after it."""
 
     name: str
     behavior: str = "walk"
@@ -122,6 +199,9 @@ class Scenario:
     source: str | None = None
     #: Overrides of the walk's timing and geometry (the [gait] table; see GaitParams).
     gait: tuple[tuple[str, float], ...] = ()
+
+    def __post_init__(self) -> None:
+        check_file_name(self.name, "scenario name")
 
     def gait_params(self) -> GaitParams:
         """The walk parameters: GaitParams' defaults, the scenario's steps and [gait] table."""
@@ -133,6 +213,44 @@ def scenario_dir() -> Path:
     return datasets_dir("scenarios")
 
 
+# --- names ----------------------------------------------------------------------------------
+
+
+def _name_problem(name: str) -> str | None:
+    """Why `name` cannot be a plain file name, or None when it can."""
+    if not name.isprintable():
+        return "it must be printable (no tab, newline or other control character)"
+    for sep in ("/", "\\"):
+        if sep in name:
+            return f"it must not hold {sep!r}"
+    if ".." in name:
+        return "it must not hold '..'"
+    if name.startswith("."):
+        return "it must not start with '.'"
+    size = len(name.encode("utf-8"))
+    if size > MAX_NAME_BYTES:
+        return f"it must be at most {MAX_NAME_BYTES} bytes in UTF-8, not {size}"
+    return None
+
+
+def check_file_name(name: Any, what: str, error: type[Exception] = ScenarioError) -> str:
+    """`name`, once checked to be a plain file name: a non-empty, printable string with no
+    '/' or '\\', no '..', no leading '.', at most MAX_NAME_BYTES bytes of UTF-8.
+
+    what: the field, for the message ("my.toml: field 'name'"); error: the exception raised.
+    """
+    if not isinstance(name, str) or not name:
+        raise error(f"{what} must be a non-empty string, got {name!r}")
+    problem = _name_problem(name)
+    if problem is not None:
+        shown = repr(name if len(name) <= 40 else name[:40] + "...")
+        raise error(f"{what} is {shown}: {problem} (the name becomes part of file names)")
+    return name
+
+
+# --- numbers --------------------------------------------------------------------------------
+
+
 def _number(where: str, key: str, value: Any, *, integer: bool = False) -> float:
     ok = isinstance(value, int) if integer else isinstance(value, int | float)
     if isinstance(value, bool) or not ok or not math.isfinite(value):
@@ -140,6 +258,39 @@ def _number(where: str, key: str, value: Any, *, integer: bool = False) -> float
         raise ScenarioError(f"{where}: field '{key}' must be {kind}, got {value!r}")
     return value
 
+
+def _show(x: float) -> str:
+    return str(x) if isinstance(x, int) else f"{x:g}"
+
+
+def _bounded(
+    where: str,
+    key: str,
+    value: Any,
+    bounds: Range,
+    *,
+    label: str | None = None,
+    integer: bool = False,
+    high: float | None = None,
+    unit: str | None = None,
+) -> float:
+    """Field `key`'s `value`, once checked to be a number within `bounds` (or [low, high]).
+
+    label: the name in the range message (default `key`); unit: its unit there (default the
+    range's); integer: the value must be an integer.
+    """
+    number = _number(where, key, value, integer=integer)
+    low, top = bounds.low, bounds.high if high is None else high
+    if not low <= number <= top:
+        unit = bounds.unit if unit is None else unit
+        raise ScenarioError(
+            f"{where}: value {_show(number)} out of range [{_show(low)}, {_show(top)}] for "
+            f"{label or key}" + (f" ({unit})" if unit else "")
+        )
+    return number
+
+
+# --- faults ---------------------------------------------------------------------------------
 
 #: Fault fields that name a part of the robot: field -> (the robot's names, an example).
 _TARGETS = {
@@ -159,23 +310,6 @@ def _target(where: str, table: dict[str, Any], key: str) -> str:
     return table[key]
 
 
-def _positive(where: str, table: dict[str, Any], key: str) -> float:
-    """Field `key` of `table` as a float that must be > 0."""
-    value = float(_number(where, key, table[key]))
-    if value <= 0:
-        raise ScenarioError(f"{where}: field '{key}' must be > 0, got {value}")
-    return value
-
-
-def _fault_value(where: str, kind: str, value: Any) -> float:
-    number = float(_number(where, "value", value))
-    if kind == "link_mass_scale" and number <= 0:
-        raise ScenarioError(f"{where}: field 'value' (mass scale) must be > 0, got {number}")
-    if kind in _NONNEGATIVE and number < 0:
-        raise ScenarioError(f"{where}: field 'value' must be >= 0 for '{kind}', got {number}")
-    return number
-
-
 def _fault_kind(where: str, table: Any) -> str:
     """The fault's kind, once the table, its keys and its required fields are checked."""
     if not isinstance(table, dict):
@@ -192,83 +326,103 @@ def _fault_kind(where: str, table: Any) -> str:
     return kind
 
 
-def _parse_fault(where: str, table: Any, steps: int) -> Fault:
+def _parse_fault(where: str, table: Any, steps: int, length_s: float) -> Fault:
+    """One [[faults]] table; steps and length_s (s) of the walk bound `step` and `onset_s`."""
     kind = _fault_kind(where, table)
     need, _ = FAULT_KINDS[kind]
+    bounds = RANGES["faults"]
     values: dict[str, Any] = {"kind": kind}
     for key in ("joint", "link"):
         if key in need:
             values[key] = _target(where, table, key)
     if "value" in need:
-        values["value"] = _fault_value(where, kind, table["value"])
-    onset = float(_number(where, "onset_s", table.get("onset_s", 0.0)))
-    if onset < 0:
-        raise ScenarioError(f"{where}: field 'onset_s' must be >= 0, got {onset}")
-    values["onset_s"] = onset
+        values["value"] = float(
+            _bounded(where, "value", table["value"], RANGES["value"][kind], label=kind)
+        )
+    values["onset_s"] = float(
+        _bounded(where, "onset_s", table.get("onset_s", 0.0), bounds["onset_s"],
+                 high=length_s, unit=f"s; the walk lasts {length_s:g} s")
+    )  # fmt: skip
     if kind == "trip":
-        step = int(_number(where, "step", table.get("step", 4), integer=True))
-        if not 1 <= step <= steps:
-            raise ScenarioError(f"{where}: field 'step' must be in 1..{steps}, got {step}")
-        values["step"] = step
-    # The optional sizes and durations: > 0 where given (check_keys kept them to their kind).
+        values["step"] = int(
+            _bounded(where, "step", table.get("step", 4), bounds["step"], integer=True,
+                     high=steps, unit=f"the walk has {steps} steps")
+        )  # fmt: skip
+    # The optional sizes and durations (check_keys kept them to their kind).
     for key in ("height_m", "length_m", "width_m", "duration_s"):
         if key in table:
-            values[key] = _positive(where, table, key)
+            values[key] = float(_bounded(where, key, table[key], bounds[key]))
     return Fault(**values)
 
 
-def _parse_recording(where: str, table: Any) -> RecordingOptions:
-    if not isinstance(table, dict):
-        raise ScenarioError(f"{where}: [recording] must be a table")
-    check_keys(
-        table, (f.name for f in fields(RecordingOptions)), f"{where}: [recording]", ScenarioError
+def _parse_faults(source: str, raw: Any, steps: int, length_s: float) -> tuple[Fault, ...]:
+    """The [[faults]] array: each fault checked, at most one trip."""
+    if not isinstance(raw, list):
+        raise ScenarioError(f"{source}: field 'faults' must be an array of tables ([[faults]])")
+    faults = tuple(
+        _parse_fault(f"{source}: faults[{i}]", table, steps, length_s)
+        for i, table in enumerate(raw)
     )
+    if sum(f.kind == "trip" for f in faults) > 1:
+        raise ScenarioError(f"{source}: field 'faults': at most one 'trip' per scenario")
+    return faults
+
+
+# --- [recording] and [gait] -----------------------------------------------------------------
+
+
+def _parse_recording(source: str, table: Any, length_s: float) -> RecordingOptions:
+    """The [recording] table; length_s (s): the walk's length, which the logger's start offset
+    and truncation must leave room in."""
+    where = f"{source}: [recording]"
+    if not isinstance(table, dict):
+        raise ScenarioError(f"{where} must be a table")
+    check_keys(table, (f.name for f in fields(RecordingOptions)), where, ScenarioError)
     values: dict[str, Any] = {}
     for key, value in table.items():
         default = getattr(RecordingOptions(), key)
         if isinstance(default, bool):
             if not isinstance(value, bool):
-                raise ScenarioError(f"{where}: field 'recording.{key}' must be true or false")
+                raise ScenarioError(f"{where}: field '{key}' must be true or false")
             values[key] = value
             continue
-        number = _number(where, f"recording.{key}", value, integer=isinstance(default, int))
-        if number < 0:
-            raise ScenarioError(f"{where}: field 'recording.{key}' must be >= 0, got {number}")
-        values[key] = number if isinstance(default, int) else float(number)
-    if "rate_hz" in values and not 1.0 <= values["rate_hz"] <= 1000.0:
+        integer = isinstance(default, int)
+        number = _bounded(where, key, value, RANGES["recording"][key], integer=integer)
+        values[key] = number if integer else float(number)
+    options = RecordingOptions(**values)
+    _check_recording_together(where, options, length_s)
+    return options
+
+
+def _check_recording_together(where: str, options: RecordingOptions, length_s: float) -> None:
+    """The [recording] bounds that depend on other fields: the jitter on the sample rate, the
+    logger's start offset and truncation on the walk's length (s)."""
+    dt = 1.0 / options.rate_hz
+    _bounded(where, "jitter_s", options.jitter_s, RANGES["recording"]["jitter_s"],
+             high=0.1 * dt, unit=f"s; a tenth of the {dt:g} s sample interval")  # fmt: skip
+    cut = options.start_offset_max_s + options.truncate_max_s
+    if cut >= length_s:
         raise ScenarioError(
-            f"{where}: field 'recording.rate_hz' must be in 1..1000 (the simulation runs at "
-            f"1 kHz), got {values['rate_hz']}"
+            f"{where}: start_offset_max_s + truncate_max_s = {cut:g} s must be below the "
+            f"walk's length, {length_s:g} s"
         )
-    for key in ("drop_prob", "burst_prob"):
-        if values.get(key, 0.0) >= 1.0:
-            raise ScenarioError(f"{where}: field 'recording.{key}' must be < 1")
-    return RecordingOptions(**values)
 
 
 #: [gait] keys a scenario may set (s, m); the rest of GaitParams is fixed.
-GAIT_KEYS = (
-    "step_length",
-    "single_s",
-    "double_s",
-    "swing_height",
-    "stand_start_s",
-    "stand_end_s",
-)
+GAIT_KEYS = tuple(RANGES["gait"])
 
 
-def _parse_gait(where: str, table: Any) -> tuple[tuple[str, float], ...]:
+def _parse_gait(source: str, table: Any) -> tuple[tuple[str, float], ...]:
+    where = f"{source}: [gait]"
     if not isinstance(table, dict):
-        raise ScenarioError(f"{where}: [gait] must be a table")
-    check_keys(table, GAIT_KEYS, f"{where}: [gait]", ScenarioError)
-    out = []
-    for key, value in table.items():
-        number = float(_number(where, f"gait.{key}", value))
-        low = 0.0 if key in ("step_length", "swing_height") else 0.1
-        if not low <= number <= 5.0:
-            raise ScenarioError(f"{where}: field 'gait.{key}' must be in {low}..5, got {number}")
-        out.append((key, number))
-    return tuple(sorted(out))
+        raise ScenarioError(f"{where} must be a table")
+    check_keys(table, GAIT_KEYS, where, ScenarioError)
+    return tuple(
+        sorted(
+            (key, float(_bounded(where, key, value, RANGES["gait"][key])))
+            for key, value in table.items()
+        )
+    )
 
 
 #: Top-level keys of a scenario file.
@@ -276,28 +430,24 @@ SCENARIO_KEYS = ("name", "behavior", "steps", "faults", "recording", "gait", "de
 
 
 def parse_scenario(text: str, source: str = "<string>") -> Scenario:
-    """Parse and validate scenario TOML `text`; `source` names it in errors."""
+    """Parse and validate scenario TOML `text`; `source` names it in errors.
+
+    Order: the name, behaviour and steps, then [gait] (the walk's length bounds the faults'
+    onsets and the recording's cuts), the faults and [recording].
+    """
     data = parse_toml(text, source, ScenarioError)
     check_keys(data, SCENARIO_KEYS, source, ScenarioError)
-    name = data.get("name")
-    if not isinstance(name, str) or not name:
-        raise ScenarioError(f"{source}: field 'name' must be a non-empty string")
+    name = check_file_name(data.get("name"), f"{source}: field 'name'")
     behavior = data.get("behavior", "walk")
     if behavior != "walk":
         raise ScenarioError(f"{source}: field 'behavior' is {behavior!r}; expected 'walk'")
-    steps = int(_number(source, "steps", data.get("steps", 6), integer=True))
-    if not 1 <= steps <= 50:
-        raise ScenarioError(f"{source}: field 'steps' must be in 1..50, got {steps}")
-    raw_faults = data.get("faults", [])
-    if not isinstance(raw_faults, list):
-        raise ScenarioError(f"{source}: field 'faults' must be an array of tables ([[faults]])")
-    faults = tuple(
-        _parse_fault(f"{source}: faults[{i}]", table, steps) for i, table in enumerate(raw_faults)
+    steps = int(
+        _bounded(source, "steps", data.get("steps", 6), RANGES["scenario"]["steps"], integer=True)
     )
-    if sum(f.kind == "trip" for f in faults) > 1:
-        raise ScenarioError(f"{source}: field 'faults': at most one 'trip' per scenario")
-    recording = _parse_recording(source, data.get("recording", {}))
     gait = _parse_gait(source, data.get("gait", {}))
+    length_s = GaitParams(steps=steps, **dict(gait)).duration_s
+    faults = _parse_faults(source, data.get("faults", []), steps, length_s)
+    recording = _parse_recording(source, data.get("recording", {}), length_s)
     return Scenario(name, behavior, steps, faults, recording, source, gait)
 
 

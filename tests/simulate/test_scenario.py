@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import re
+
 import pytest
 
 from trajcheck.simulate import ScenarioError, load_scenario, parse_scenario
@@ -78,11 +80,11 @@ BAD = [
     ),
     (
         'name = "x"\n[[faults]]\nkind = "link_mass_scale"\nlink = "l_lleg"\nvalue = -3.0\n',
-        r"field 'value' \(mass scale\) must be > 0, got -3.0",
+        r"faults\[0\]: value -3 out of range \[0\.05, 20\] for link_mass_scale \(scale\)$",
     ),
     (
         'name = "x"\n[[faults]]\nkind = "joint_friction"\njoint = "l_leg_kny"\nvalue = -1\n',
-        r"field 'value' must be >= 0 for 'joint_friction'",
+        r"faults\[0\]: value -1 out of range \[0, 400\] for joint_friction \(N m\)$",
     ),
     (
         'name = "x"\n[[faults]]\nkind = "joint_damping"\njoint = "l_leg_kny"\n',
@@ -96,26 +98,29 @@ BAD = [
         'name = "x"\n[[faults]]\nkind = "trip"\nlink = "l_foot"\n',
         r"faults\[0\] \(kind 'trip'\): unknown key 'link' \(known: height_m, kind,",
     ),
-    ('name = "x"\nsteps = 3\n[[faults]]\nkind = "trip"\nstep = 5\n', r"'step' must be in 1\.\.3"),
+    (
+        'name = "x"\nsteps = 3\n[[faults]]\nkind = "trip"\nstep = 5\n',
+        r"faults\[0\]: value 5 out of range \[1, 3\] for step \(the walk has 3 steps\)$",
+    ),
     (
         'name = "x"\n[[faults]]\nkind = "trip"\n[[faults]]\nkind = "trip"\n',
         "at most one 'trip'",
     ),
     (
         'name = "x"\n[[faults]]\nkind = "trip"\nheight_m = 0\n',
-        "field 'height_m' must be > 0",
+        r"value 0 out of range \[0\.005, 0\.5\] for height_m \(m\)$",
     ),
     (
         'name = "x"\n[[faults]]\nkind = "push"\nvalue = 10.0\nduration_s = -1\n',
-        "field 'duration_s' must be > 0",
+        r"value -1 out of range \[0\.001, 5\] for duration_s \(s\)$",
     ),
     (
         'name = "x"\n[[faults]]\nkind = "push"\nvalue = 10.0\nonset_s = -1\n',
-        "field 'onset_s' must be >= 0",
+        r"value -1 out of range \[0, 10\] for onset_s \(s; the walk lasts 10 s\)$",
     ),
     ('name = "x"\nfaults = 3\n', "field 'faults' must be an array of tables"),
     ('name = "x"\nfaults = [3]\n', r"faults\[0\]: must be a table"),
-    ('name = "x"\nsteps = 0\n', r"field 'steps' must be in 1\.\.50"),
+    ('name = "x"\nsteps = 0\n', r"value 0 out of range \[1, 50\] for steps \(steps\)$"),
     ('name = "x"\nsteps = 2.5\n', "field 'steps' must be an integer"),
     ('name = "x"\nbehavior = "dance"\n', "field 'behavior' is 'dance'; expected 'walk'"),
     ("steps = 2\n", "field 'name' must be a non-empty string"),
@@ -124,24 +129,31 @@ BAD = [
         'name = "x"\n[recording]\nrate = 200\n',
         r"\[recording\]: unknown key 'rate' \(known: base_noise,",
     ),
-    ('name = "x"\n[recording]\nrate_hz = 5000\n', r"'recording.rate_hz' must be in 1\.\.1000"),
-    ('name = "x"\n[recording]\ndrop_prob = 1.0\n', "'recording.drop_prob' must be < 1"),
-    ('name = "x"\n[recording]\njitter_s = -1.0\n', "'recording.jitter_s' must be >= 0"),
-    ('name = "x"\n[recording]\npermute_names = 1\n', "'recording.permute_names' must be true"),
+    (
+        'name = "x"\n[recording]\nrate_hz = 5000\n',
+        r"\[recording\]: value 5000 out of range \[1, 1000\] for rate_hz \(Hz\)$",
+    ),
+    (
+        'name = "x"\n[recording]\ndrop_prob = 1.0\n',
+        r"\[recording\]: value 1 out of range \[0, 0\.9\] for drop_prob$",
+    ),
+    (
+        'name = "x"\n[recording]\njitter_s = -1.0\n',
+        r"\[recording\]: value -1 out of range \[0, 0\.1\] for jitter_s \(s\)$",
+    ),
+    (
+        'name = "x"\n[recording]\npermute_names = 1\n',
+        r"\[recording\]: field 'permute_names' must be true or false$",
+    ),
     ('name = "x"\nrecording = 3\n', r"\[recording\] must be a table"),
     ('name = "x"\n[gait]\npace = 2\n', r"\[gait\]: unknown key 'pace' \(known: double_s,"),
-    ('name = "x"\n[gait]\nsingle_s = 0.0\n', r"'gait.single_s' must be in 0.1\.\.5"),
+    (
+        'name = "x"\n[gait]\nsingle_s = 0.0\n',
+        r"\[gait\]: value 0 out of range \[0\.1, 5\] for single_s \(s\)$",
+    ),
     ('name = "x"\ngait = 1\n', r"\[gait\] must be a table"),
     ('name = "x"\n[[faults]\nkind = "trip"\n', "not valid TOML"),
 ]
-
-
-@pytest.mark.parametrize(("text", "message"), BAD)
-def test_bad_scenarios_name_the_file_and_field(tmp_path, text, message):
-    path = tmp_path / "bad.toml"
-    path.write_text(text, encoding="utf-8")
-    with pytest.raises(ScenarioError, match=rf"bad\.toml: .*{message}"):
-        load_scenario(path)
 
 
 def test_unknown_scenario_name_lists_the_shipped_ones():
@@ -154,3 +166,192 @@ def test_unreadable_file(tmp_path):
     path.write_bytes(b'name = "\xe9"\n')
     with pytest.raises(ScenarioError, match=r"latin1\.toml: cannot read the scenario file"):
         load_scenario(path)
+
+
+# --- names that become file names (issue 11, item 8) ---------------------------------------
+
+BAD_NAMES = [
+    ("../escaped/x", "'/'"),
+    ("a/b", "'/'"),
+    ("a\\\\b", r"'\\\\'"),
+    ("..", "'..'"),
+    ("x..y", "'..'"),
+    (".hidden", "start with '.'"),
+    ("x" * 65, "at most 64 bytes"),
+    ("é" * 33, "at most 64 bytes"),
+    ("tab\\there", "printable"),
+    ("nul\\u0000", "printable"),
+]
+
+
+@pytest.mark.parametrize(("name", "problem"), BAD_NAMES)
+def test_a_name_that_is_not_a_plain_file_name_is_refused(tmp_path, name, problem):
+    path = tmp_path / "bad.toml"
+    path.write_text(f'name = "{name}"\n', encoding="utf-8")
+    with pytest.raises(ScenarioError, match=rf"bad\.toml: field 'name' .*{problem}"):
+        load_scenario(path)
+
+
+def test_a_traversing_name_writes_nothing_anywhere(tmp_path):
+    """`trajcheck simulate` with name = "../escaped/x": one error line, no file outside --out."""
+    from typer.testing import CliRunner
+
+    from trajcheck.eval.cli import app
+
+    path = tmp_path / "evil.toml"
+    path.write_text('name = "../escaped/x"\nsteps = 1\n', encoding="utf-8")
+    out = tmp_path / "out"
+    result = CliRunner().invoke(app, ["simulate", "--scenario", str(path), "--out", str(out)])
+    assert result.exit_code == 1
+    assert result.output.startswith(f"Error: {path}: field 'name' is '../escaped/x'")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["evil.toml"]
+
+
+def test_a_scenario_built_in_code_gets_the_same_name_check():
+    """Scenario(...) checks its name itself, so no caller (simulate, simulate_one, the
+    experiment's plan) can write a run under a name that leaves its folder."""
+    from dataclasses import replace
+
+    from trajcheck.simulate import Scenario
+
+    message = r"^scenario name is '\.\./escaped/x': it must not hold '/' \(the name becomes part"
+    with pytest.raises(ScenarioError, match=message):
+        Scenario(name="../escaped/x", steps=1)
+    with pytest.raises(ScenarioError, match=message):
+        replace(load_scenario("normal"), name="../escaped/x")
+
+
+# --- numbers in their physical ranges (issue 11, item 9) -----------------------------------
+
+MASS = 'name = "x"\n[[faults]]\nkind = "link_mass_scale"\nlink = "l_lleg"\n'
+FAULT = 'name = "x"\n[[faults]]\n'
+JOINT = 'name = "x"\n[[faults]]\njoint = "l_leg_kny"\n'
+REC = 'name = "x"\n[recording]\n'
+GAIT = 'name = "x"\n[gait]\n'
+OUT_OF_RANGE = [
+    # The issue's cases: each used to run (or crash after the whole simulation).
+    (MASS + "value = 1e300\n",
+     r"faults\[0\]: value 1e\+300 out of range \[0\.05, 20\] for link_mass_scale \(scale\)$"),
+    (REC + "jitter_s = 1e300\n",
+     r"\[recording\]: value 1e\+300 out of range \[0, 0\.1\] for jitter_s \(s\)$"),
+    (MASS + "value = 2.0\nonset_s = 1e300\n",
+     r"faults\[0\]: value 1e\+300 out of range \[0, 10\] for onset_s \(s; the walk lasts 10 s\)$"),
+    (REC + "epoch_ns = 9223372036854775807\n",
+     r"\[recording\]: value 9223372036854775807 out of range \[0, 4102444800000000000\] for "
+     r"epoch_ns \(ns\)$"),
+    # Bounds that follow from the scenario: 3 steps and short stands last 6.3 s; at 200 Hz
+    # the jitter stays below a tenth of the 5 ms sample interval.
+    ('name = "x"\nsteps = 3\n[gait]\nstand_start_s = 1.5\nstand_end_s = 1.5\n'
+     '[[faults]]\nkind = "push"\nvalue = 100.0\nonset_s = 7.0\n',
+     r"value 7 out of range \[0, 6\.3\] for onset_s \(s; the walk lasts 6\.3 s\)$"),
+    (REC + "jitter_s = 0.001\nrate_hz = 200.0\n",
+     r"\[recording\]: value 0\.001 out of range \[0, 0\.0005\] for jitter_s "
+     r"\(s; a tenth of the 0\.005 s sample interval\)$"),
+    (REC + "start_offset_max_s = 6.0\ntruncate_max_s = 5.0\n",
+     r"\[recording\]: start_offset_max_s \+ truncate_max_s = 11 s must be below the walk's "
+     r"length, 10 s$"),
+    (JOINT + 'kind = "joint_damping"\nvalue = 1e4\n',
+     r"value 10000 out of range \[0, 500\] for joint_damping \(N m s/rad\)$"),
+    (JOINT + 'kind = "encoder_bias"\nvalue = -4.0\n',
+     r"value -4 out of range \[-3\.14159, 3\.14159\] for encoder_bias \(rad\)$"),
+    (JOINT + 'kind = "encoder_noise"\nvalue = 2.0\n',
+     r"value 2 out of range \[0, 1\] for encoder_noise \(rad\)$"),
+    (JOINT + 'kind = "effort_gain"\nvalue = 1e3\n',
+     r"value 1000 out of range \[0, 100\] for effort_gain \(factor\)$"),
+    (FAULT + 'kind = "push"\nvalue = -1e5\n', r"value -100000 out of range \[-2000, 2000\] for "),
+    (FAULT + 'kind = "push"\nvalue = 10.0\nduration_s = 60.0\n',
+     r"value 60 out of range \[0\.001, 5\] for duration_s \(s\)$"),
+    (FAULT + 'kind = "trip"\nwidth_m = 5.0\n', r"value 5 out of range \[0\.005, 2\] for width_m"),
+    (FAULT + 'kind = "trip"\nlength_m = 1e-9\n', r"value 1e-09 out of range \[0\.005, 1\] for "),
+    (REC + "burst_mean = 0.5\n", r"value 0\.5 out of range \[1, 10000\] for burst_mean \(samples"),
+    (REC + "burst_prob = 0.9\n", r"value 0\.9 out of range \[0, 0\.5\] for burst_prob$"),
+    (REC + "log_delay_s = 100.0\n", r"value 100 out of range \[0, 1\] for log_delay_s \(s\)$"),
+    (REC + "log_delay_jitter_s = 1.0\n", r"\[0, 0\.1\] for log_delay_jitter_s \(s\)$"),
+    (REC + "position_noise = 1.0\n", r"\[0, 0\.1\] for position_noise \(rad\)$"),
+    (REC + "velocity_noise = 1e9\n", r"\[0, 10\] for velocity_noise \(rad/s\)$"),
+    (REC + "effort_noise = 1e9\n", r"\[0, 100\] for effort_noise \(N m\)$"),
+    (REC + "base_noise = 1.0\n", r"\[0, 0\.1\] for base_noise \(m\)$"),
+    (REC + "epoch_ns = -1\n", r"value -1 out of range \[0, 4102444800000000000\] for epoch_ns"),
+    (REC + "epoch_ns = 1.7e18\n", "field 'epoch_ns' must be an integer, got 1.7e"),
+    (GAIT + "step_length = 2.0\n", r"\[gait\]: value 2 out of range \[0, 0\.5\] for step_length"),
+    (GAIT + "swing_height = 1.0\n", r"\[gait\]: value 1 out of range \[0, 0\.3\] for swing_"),
+    (GAIT + "stand_end_s = 1e300\n", r"value 1e\+300 out of range \[0\.1, 10\] for stand_end_s"),
+    ('name = "x"\nsteps = 9223372036854775807\n', r"9223372036854775807 out of range \[1, 50\]"),
+    (MASS + "value = inf\n", "field 'value' must be a finite number, got inf$"),
+    (MASS + "value = 2.0\nonset_s = nan\n", "field 'onset_s' must be a finite number, got nan$"),
+]  # fmt: skip
+
+
+@pytest.mark.parametrize(("text", "message"), BAD + OUT_OF_RANGE)
+def test_bad_scenarios_name_the_file_table_and_field(tmp_path, text, message):
+    path = tmp_path / "my.toml"
+    path.write_text(text, encoding="utf-8")
+    with pytest.raises(ScenarioError, match=rf"^{re.escape(str(path))}: .*{message}"):
+        load_scenario(path)
+
+
+def test_every_number_of_a_scenario_has_a_range():
+    from dataclasses import fields
+
+    from trajcheck.simulate.scenario import FAULT_KINDS, GAIT_KEYS, RANGES, Fault, RecordingOptions
+
+    numeric = {
+        f.name for f in fields(RecordingOptions) if f.type in ("float", "int")
+    }  # fmt: skip
+    assert set(RANGES["recording"]) == numeric
+    assert set(RANGES["gait"]) == set(GAIT_KEYS)
+    assert set(RANGES["value"]) == {k for k, (need, _) in FAULT_KINDS.items() if "value" in need}
+    fault_numbers = {f.name for f in fields(Fault) if f.type in ("float", "int")} - {"value"}
+    assert set(RANGES["faults"]) == fault_numbers
+    for table in RANGES.values():
+        assert all(r.low < r.high and r.why for r in table.values())
+
+
+def _edges():
+    """(table text, field) at both ends of every range, on a walk of 17.8 s at 1 kHz."""
+    from trajcheck.simulate.scenario import FAULT_KINDS, RANGES
+
+    targets = {"joint": 'joint = "l_leg_kny"\n', "link": 'link = "l_lleg"\n'}
+    for kind, r in RANGES["value"].items():
+        need = FAULT_KINDS[kind][0]
+        extra = "".join(targets[k] for k in need if k in targets)
+        for x in (r.low, r.high):
+            yield f'[[faults]]\nkind = "{kind}"\n{extra}value = {x!r}\n', kind
+    for key, r in RANGES["faults"].items():
+        kind = "push" if key == "duration_s" else "trip"
+        high = {"onset_s": 17.8, "step": 6}.get(key, r.high)
+        for x in (r.low, high):
+            yield (
+                f'[[faults]]\nkind = "{kind}"\n{key} = {x!r}\n'
+                + ("value = 1.0\n" if kind == "push" else ""),
+                key,
+            )
+    for table in ("recording", "gait"):
+        for key, r in RANGES[table].items():
+            high = 1e-4 if key == "jitter_s" else r.high  # a tenth of 1 ms
+            for x in (r.low, high):
+                yield f"[{table}]\n{key} = {x!r}\n", key
+
+
+@pytest.mark.parametrize(("table", "key"), list(_edges()))
+def test_both_ends_of_every_range_are_accepted(table, key):
+    gait = "" if table.startswith("[gait]") else "[gait]\nstand_end_s = 10.0\n"  # 17.8 s walk
+    sc = parse_scenario(f'name = "edge"\n{table}{gait}')
+    assert sc.name == "edge"
+
+
+def test_the_largest_clock_values_record_without_overflow(make_synthetic):
+    """epoch_ns, jitter and log delay at their largest: stamps stay int64, in order."""
+    import numpy as np
+
+    from trajcheck.simulate import record
+
+    sc = parse_scenario(
+        'name = "late"\n[recording]\nepoch_ns = 4102444800000000000\njitter_s = 0.0001\n'
+        "log_delay_s = 1.0\nlog_delay_jitter_s = 0.1\n"
+    )
+    rec = record(make_synthetic(sc), None, np.random.default_rng(3))
+    assert rec.stamp_ns.dtype == np.int64
+    assert np.all(np.diff(rec.stamp_ns) > 0)
+    assert rec.stamp_ns[0] >= 4_102_444_800_000_000_000
+    assert rec.stamp_ns[-1] < 4_102_444_800_000_000_000 + 1_003 * 10**9  # offset <= 1000 s
