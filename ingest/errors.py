@@ -65,6 +65,13 @@ class LakeError(IngestError, OSError):
     """A lake path is unusable (not a directory, not a lake, or a run that is not there)."""
 
 
+class LakeWriteError(LakeError):
+    """A run could not be written into the lake (read-only, full, ...).
+
+    The message names the source and the lake path that refused; it fails that source only.
+    """
+
+
 class RunNotFoundError(LakeError, KeyError):
     """A run id asked for is not committed in the lake."""
 

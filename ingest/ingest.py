@@ -14,7 +14,13 @@ from trajcheck.ingest import com as com_mod
 from trajcheck.ingest.bag import BagRun
 from trajcheck.ingest.channels import Piece, lake_channels
 from trajcheck.ingest.clean import null_invalid, sort_dedupe
-from trajcheck.ingest.errors import NoProfileError, SourceError
+from trajcheck.ingest.errors import (
+    IngestError,
+    LakeError,
+    LakeWriteError,
+    NoProfileError,
+    SourceError,
+)
 from trajcheck.ingest.lake import Lake
 from trajcheck.ingest.layout import runs_file
 from trajcheck.ingest.parquet_source import ParquetMapping, ParquetSource
@@ -35,11 +41,13 @@ Progress = Callable[[int, int, Path], None]
 ADDED = "added"
 SKIPPED = "skipped"
 FAILED = "failed"
+NOT_FOLLOWED = "not followed"
 
 
 @dataclass
 class SourceResult:
-    """What happened to one source: added / skipped (already in the lake) / failed."""
+    """What happened to one source: added / skipped (already in the lake) / failed, or a
+    symbolic link out of the named folder that was not followed (`error` says where it leads)."""
 
     path: Path
     status: str
@@ -73,6 +81,11 @@ class IngestReport:
         return self._with(FAILED)
 
     @property
+    def not_followed(self) -> list[SourceResult]:
+        """Symbolic links out of a named folder, left alone (`follow_links` follows them)."""
+        return self._with(NOT_FOLLOWED)
+
+    @property
     def ok(self) -> bool:
         """True when no source failed."""
         return not self.failed
@@ -100,6 +113,7 @@ def ingest_paths(
     device: str | None = None,
     rows_per_piece: int = 16384,
     commit_hook: CommitHook = no_hook,
+    follow_links: bool = False,
 ) -> IngestReport:
     """Ingest bags and Parquet files (files, folders searched recursively, globs) into `lake`.
 
@@ -108,9 +122,17 @@ def ingest_paths(
     mapping: Parquet column names; com: compute derived CoM channels where the robot is known.
     rows_per_piece: samples decoded before they are written; bounds memory.
     commit_hook: called with a stage name at each commit step (tests kill an ingest there).
+    follow_links: follow symbolic links that lead out of a named folder; without it they are
+        reported as `not_followed`. Every real folder is walked once either way.
+
+    A lake that cannot be written (read-only, full) fails each source that needs writing
+    with a `LakeWriteError` line; sources already in it are still skipped.
     """
     lake = lake if isinstance(lake, Lake) else Lake(lake)
-    lake.path.mkdir(parents=True, exist_ok=True)
+    try:
+        lake.path.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise LakeError(f"{lake.path}: cannot create the lake folder: {_why(err)}") from err
     sweep(lake.path)
     opts = _Options(
         profile=None if robot is None else get_profile(robot),
@@ -120,17 +142,19 @@ def ingest_paths(
         device=device,
         hook=commit_hook,
     )
-    sources, problems = discover(paths)
+    found = discover(paths, follow_links=follow_links)
     report = IngestReport()
-    for path, problem in problems:
+    for path, problem in found.problems:
         if strict:
             raise problem
         report.results.append(SourceResult(path, FAILED, error=str(problem)))
-    total = len(sources)
-    for i, source in enumerate(sources):
+    for link in found.not_followed:
+        report.results.append(SourceResult(link, NOT_FOLLOWED, error=_link_note(link)))
+    total = len(found.sources)
+    for i, source in enumerate(found.sources):
         try:
             result = _ingest_source(source, lake, opts)
-        except SourceError as err:
+        except (SourceError, LakeWriteError) as err:
             if strict:
                 raise
             result = SourceResult(source.path, FAILED, error=str(err))
@@ -138,6 +162,18 @@ def ingest_paths(
         if progress is not None:
             progress(i + 1, total, source.path)
     return report
+
+
+def _why(err: OSError) -> str:
+    return err.strerror or str(err)
+
+
+def _link_note(link: Path) -> str:
+    try:
+        target = str(link.resolve())
+    except (OSError, RuntimeError):
+        target = "?"
+    return f"{link}: a symbolic link out of the named folder (to {target}); not followed"
 
 
 def _ingest_source(source: Source, lake: Lake, opts: _Options) -> SourceResult:
@@ -355,13 +391,24 @@ class _Staging:
 
 
 def _write_run(lake: Lake, run: RunInput, opts: _Options) -> tuple[bool, int]:
-    """Stage, describe and commit one run: (added, samples). The staging goes on any error."""
+    """Stage, describe and commit one run: (added, samples). The staging goes on any error.
+
+    LakeWriteError (naming the source and the refused lake path) when the lake cannot be
+    written; the readers turn their own I/O errors into SourceErrors first.
+    """
     staging = _Staging(lake, run, opts)
     try:
         writer, profile = staging.stage()
         added = writer.commit(staging.runs_row(writer, profile))
         staging.writer = None  # committed: nothing left to abort
         return added, writer.n_rows
+    except IngestError:
+        raise
+    except OSError as err:
+        where = err.filename if err.filename is not None else lake.path
+        raise LakeWriteError(
+            f"{run.source.path}: cannot write to the lake: {where}: {_why(err)}"
+        ) from err
     finally:
         if staging.writer is not None:
             staging.writer.abort()

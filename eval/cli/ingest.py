@@ -69,6 +69,13 @@ def ingest(
         list[str] | None,
         typer.Option("--rename", help="Wide Parquet: SOURCE=<joint>.<field>; repeatable."),
     ] = None,
+    follow_links: Annotated[
+        bool,
+        typer.Option(
+            "--follow-links",
+            help="Follow symbolic links that lead out of a named folder (default: list them).",
+        ),
+    ] = False,
 ) -> None:
     """Ingest ROS bags and Parquet files into a partitioned Parquet lake.
 
@@ -103,6 +110,7 @@ def ingest(
             mapping=mapping,
             com=com,
             progress=lambda done, total, path: bar.update(task, completed=done, total=total),
+            follow_links=follow_links,
         )
     print_report(report, lake)
     if not report.ok:
@@ -123,9 +131,11 @@ def print_report(report: IngestReport, lake: Path) -> None:
     for r in report.results:
         table.add_row(str(r.path), r.status, ", ".join(r.run_ids), str(r.n_samples), r.error or "")
     Console(width=200).print(table)
+    links = len(report.not_followed)
+    tail = f", {links} links out of the named folders not followed (--follow-links)"
     typer.echo(
         f"{len(report.added)} added, {len(report.skipped)} skipped (already in the lake), "
-        f"{len(report.failed)} failed"
+        f"{len(report.failed)} failed" + (tail if links else "")
     )
     for r in report.failed:
         typer.echo(f"Error: {r.error}", err=True)

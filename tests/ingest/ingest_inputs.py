@@ -204,3 +204,31 @@ def write_wide_parquet(path: Path, rec: Recording, *, truth: dict | None = None)
         table = table.replace_schema_metadata({"trajcheck.truth": json.dumps(truth)})
     pq.write_table(table, path)
     return path
+
+
+def lake_digest(lake: Path) -> dict[str, str]:
+    """Every entry under `lake`: relative path -> sha256 of a file's bytes, or "dir"."""
+    import hashlib
+
+    out: dict[str, str] = {}
+    for p in sorted(lake.rglob("*")):
+        rel = str(p.relative_to(lake))
+        out[rel] = "dir" if p.is_dir() else hashlib.sha256(p.read_bytes()).hexdigest()
+    return out
+
+
+#: Run a command without root's permission overrides, so that file modes apply (None: cannot).
+def unprivileged_prefix() -> list[str] | None:
+    """[] for a normal user; `setpriv` dropping DAC overrides for root; None if neither works."""
+    import os
+    import shutil
+    import subprocess
+
+    if os.geteuid() != 0:
+        return []
+    setpriv = shutil.which("setpriv")
+    if setpriv is None:
+        return None
+    prefix = [setpriv, "--bounding-set=-dac_override,-dac_read_search"]
+    probe = subprocess.run([*prefix, "true"], capture_output=True, check=False)
+    return prefix if probe.returncode == 0 else None
