@@ -16,7 +16,14 @@ import pyarrow.parquet as pq
 
 from trajcheck.core import parquet
 from trajcheck.ingest.errors import LakeError, RunNotFoundError
-from trajcheck.ingest.layout import RUNS, RUNS_SCHEMA, SAMPLES, runs_file, samples_dir
+from trajcheck.ingest.layout import (
+    RUNS,
+    RUNS_SCHEMA,
+    SAMPLES,
+    pending_dir,
+    runs_file,
+    samples_dir,
+)
 
 
 class Lake:
@@ -81,21 +88,38 @@ class Lake:
         columns: channel columns to read (t_ns and t always come); None = all.
         """
         self._check(run_id)
-        folder = samples_dir(self.path, run_id)
         cols = (
             None
             if columns is None
             else ["t_ns", "t", *(c for c in columns if c not in ("t_ns", "t"))]
         )
-        parts = sorted(folder.glob("part-*.parquet"))
-        if cols is not None:
-            have = set(pq.read_schema(parts[0]).names)
-            missing = [c for c in cols if c not in have]
-            if missing:
-                raise LakeError(f"{self.path}: run {run_id!r} has no column {missing[0]!r}")
-        table = pa.concat_tables([parquet.read_table(p, columns=cols) for p in parts])
+        table = self._read_parts(run_id, cols)
         df = table.to_pandas()
         return df.sort_values("t", kind="stable", ignore_index=True)
+
+    def _read_parts(self, run_id: str, cols: list[str] | None) -> pa.Table:
+        """A committed run's part files, from samples/ or, just after its commit (or after an
+        ingest killed right then), from `_staging/run_id=<id>` (see `layout`)."""
+        for _ in range(3):  # the last rename may move the folder while it is read
+            folder = samples_dir(self.path, run_id)
+            if not folder.is_dir():
+                folder = pending_dir(self.path, run_id)
+            parts = sorted(folder.glob("part-*.parquet"))
+            if not parts:
+                continue
+            try:
+                if cols is not None:
+                    have = set(pq.read_schema(parts[0]).names)
+                    missing = [c for c in cols if c not in have]
+                    if missing:
+                        raise LakeError(f"{self.path}: run {run_id!r} has no column {missing[0]!r}")
+                return pa.concat_tables([parquet.read_table(p, columns=cols) for p in parts])
+            except FileNotFoundError:
+                continue
+        raise LakeError(
+            f"{samples_dir(self.path, run_id)}: run {run_id!r} is in runs/ but its samples are "
+            f"missing (remove runs/{run_id}.parquet and ingest its source again)"
+        )
 
     def iter_runs(
         self, run_ids: Sequence[str] | None = None, columns: Sequence[str] | None = None

@@ -77,6 +77,61 @@ def test_a_killed_ingest_leaves_no_run_and_a_rerun_completes(tmp_path: Path, sta
     assert len(pd.read_parquet(lake / "samples")) == 30
 
 
+def _hive_run_ids(lake: Path) -> set[str]:
+    """Run ids a plain Hive reader of LAKE/samples sees (pyarrow, as pandas reads it)."""
+    import pyarrow.dataset as ds
+
+    if not (lake / "samples").is_dir():
+        return set()
+    table = ds.dataset(lake / "samples", partitioning="hive", format="parquet").to_table()
+    return set(table.column("run_id").to_pylist()) if table.num_rows else set()
+
+
+def test_hive_readers_never_see_a_run_that_runs_does_not_have(tmp_path: Path) -> None:
+    old = write_bag(tmp_path / "old", "ros1", make_recording(12, seed=2))
+    bag = write_bag(tmp_path / "run", "ros1", make_recording(30))
+    lake = tmp_path / "lake"
+    ingest_paths([old], lake, com=False)
+    seen: dict[str, tuple[set[str], set[str], int]] = {}
+
+    def hook(stage: str) -> None:
+        committed = set(Lake(lake).run_ids())
+        rows = sum(len(Lake(lake).read_run(i)) for i in committed)
+        seen[stage] = (_hive_run_ids(lake), committed, rows)
+
+    report = ingest_paths([bag], lake, com=False, commit_hook=hook)
+    new = report.results[0].run_ids[0]
+    old_id = Lake(lake).runs().query("n_samples == 12")["run_id"].item()
+    # Before the fix the samples were renamed into samples/ before runs/ had the run.
+    assert seen == {
+        "before_samples_rename": ({old_id}, {old_id}, 12),
+        "before_runs_rename": ({old_id}, {old_id}, 12),
+        "before_samples_publish": ({old_id}, {old_id, new}, 42),  # read from _staging/
+    }
+    assert _hive_run_ids(lake) == {old_id, new}
+
+
+def test_a_kill_after_the_commit_keeps_the_run_and_the_next_ingest_publishes_it(
+    tmp_path: Path,
+) -> None:
+    bag = write_bag(tmp_path / "run", "ros1", make_recording(30))
+    lake = tmp_path / "lake"
+    assert _child(lake, bag, "before_samples_publish").returncode == 9
+    (run_id,) = Lake(lake).run_ids()  # committed: runs/ has it ...
+    assert len(Lake(lake).read_run(run_id)) == 30  # ... and its samples read from _staging/
+    assert _hive_run_ids(lake) == set()  # not yet in samples/
+    clean = tmp_path / "clean"
+    ingest_paths([bag], clean, com=False)
+    report = ingest_paths([bag], lake, com=False)  # sweeps first: finishes the rename
+    assert [r.status for r in report.results] == ["skipped"]
+    assert _hive_run_ids(lake) == {run_id}
+    assert [p.name for p in (lake / "_staging").iterdir()] == []
+    for part in sorted((clean / "samples").rglob("*.parquet")):
+        rel = part.relative_to(clean)
+        assert (lake / rel).read_bytes() == part.read_bytes(), rel
+    pd.testing.assert_frame_equal(Lake(lake).read_run(run_id), Lake(clean).read_run(run_id))
+
+
 def test_two_ingests_of_different_files_at_once(tmp_path: Path) -> None:
     bags = [
         write_bag(tmp_path / f"run{i}", "ros2-sqlite3", make_recording(300, seed=i))
