@@ -148,13 +148,26 @@ def _table(where: str, t: Any, allowed: Sequence[str], what: str = "a table") ->
     return t
 
 
-def _int(where: str, key: str, value: Any, *, low: int = 0) -> int:
+#: Bounds of a recipe's integers: runs per group (or per dose level), and base seeds (the
+#: simulator derives 32-bit run seeds from them, `trajcheck.simulate.run_seed`).
+MAX_RUNS = 10_000
+MAX_SEED = 2**32 - 1
+
+
+def _int(where: str, key: str, value: Any, low: int, high: int) -> int:
     _check(
-        isinstance(value, int) and not isinstance(value, bool) and value >= low,
+        isinstance(value, int) and not isinstance(value, bool) and low <= value <= high,
         where,
-        f"field '{key}' must be an integer >= {low}, got {value!r}",
+        f"field '{key}' must be an integer in [{low}, {high}], got {value!r}",
     )
     return int(value)
+
+
+def _file_name(where: str, key: str, value: Any) -> str:
+    """`value` checked to be a plain file name (it names a folder of the experiment)."""
+    from trajcheck.simulate.scenario import check_file_name
+
+    return check_file_name(value, f"{where}: field '{key}'", RecipeError)
 
 
 def _choice(where: str, key: str, value: Any, options: Sequence[str]) -> str:
@@ -191,9 +204,9 @@ def _parse_group(where: str, t: Any, default_format: str) -> Group:
     t = _table(where, t, _GROUP_KEYS, "a table ([[groups]])")
     for key in ("name", "scenario", "runs", "seed"):
         _check(key in t, where, f"field '{key}' is required")
-    name = t["name"]
+    name = _file_name(where, "name", t["name"])  # WORK/runs/<name>/
     _check(
-        isinstance(name, str) and name.isidentifier(),
+        name.isidentifier(),
         where,
         f"field 'name' must be a simple name (letters, digits, _), got {name!r}",
     )
@@ -207,8 +220,8 @@ def _parse_group(where: str, t: Any, default_format: str) -> Group:
     return Group(
         name=name,
         scenario=t["scenario"],
-        runs=_int(where, "runs", t["runs"], low=1),
-        seed=_int(where, "seed", t["seed"]),
+        runs=_int(where, "runs", t["runs"], 1, MAX_RUNS),
+        seed=_int(where, "seed", t["seed"], 0, MAX_SEED),
         role=_choice(where, "role", t.get("role", "test"), ROLES),
         recording=dict(recording),
         format=_choice(where, "format", t.get("format", default_format), FORMATS),
@@ -227,8 +240,8 @@ def _parse_dose(where: str, t: Any) -> DoseResponse:
     _check(isinstance(raw, list) and bool(raw), where, "field 'faults' needs at least one table")
     return DoseResponse(
         faults=tuple(_parse_dose_fault(f"{where}.faults[{i}]", f) for i, f in enumerate(raw)),
-        runs=_int(where, "runs", t.get("runs", 10), low=1),
-        seed=_int(where, "seed", t.get("seed", 9000)),
+        runs=_int(where, "runs", t.get("runs", 10), 1, MAX_RUNS),
+        seed=_int(where, "seed", t.get("seed", 9000), 0, MAX_SEED),
         detect_share=float(share),
     )
 
@@ -244,7 +257,10 @@ def _parse_dose_fault(where: str, t: Any) -> DoseFault:
         where,
         "field 'levels' must be a non-empty list of numbers in increasing order",
     )
-    _check(isinstance(t.get("kind"), str), where, "field 'kind' is required")
+    from trajcheck.simulate.scenario import FAULT_KINDS
+
+    # The kind names the level's folder (WORK/runs/dose/dose_<kind>_<level>/): a fault kind.
+    _choice(where, "kind", t.get("kind"), sorted(FAULT_KINDS))
     return DoseFault(
         kind=t["kind"],
         levels=tuple(float(x) for x in levels),

@@ -70,7 +70,35 @@ def test_dose_scenarios_put_one_fault_on_the_normal_walk() -> None:
         ('nam = "x"', r"^my.toml: unknown key 'nam' \(known: description, detector, "),
         ('name = "x"', "needs at least one"),
         (MINIMAL.replace("runs = 10", "runs = 2"), r"need at least \d+ runs in all .*got 2"),
-        (MINIMAL.replace("runs = 10", "runs = 0"), "'runs' must be an integer >= 1"),
+        (
+            MINIMAL.replace("runs = 10", "runs = 0"),
+            r"'runs' must be an integer in \[1, 10000\], got 0$",
+        ),
+        (
+            MINIMAL.replace("runs = 10", "runs = 1000000000"),
+            r"groups\[0\]: field 'runs' must be an integer in \[1, 10000\], got 1000000000$",
+        ),
+        (
+            MINIMAL.replace("seed = 10", "seed = -1"),
+            r"groups\[0\]: field 'seed' must be an integer in \[0, 4294967295\], got -1$",
+        ),
+        (
+            MINIMAL.replace("seed = 10", "seed = 9223372036854775807"),
+            r"field 'seed' must be an integer in \[0, 4294967295\], got 9223372036854775807$",
+        ),
+        (
+            MINIMAL.replace('name = "train"', 'name = "../escaped"'),
+            r"groups\[0\]: field 'name' is '\.\./escaped': it must not hold '/'",
+        ),
+        (
+            MINIMAL.replace('name = "train"', f'name = "{"g" * 65}"'),
+            r"groups\[0\]: field 'name' is 'g{40}\.\.\.': it must be at most 64 bytes in UTF-8",
+        ),
+        (
+            MINIMAL + '[[dose_response.faults]]\nkind = "../../x"\nlevels = [2.0]\n',
+            r"dose_response.faults\[0\]: field 'kind' is '\.\./\.\./x'; expected one of "
+            r"effort_gain, encoder_bias",
+        ),
         (MINIMAL.replace('role = "train"', 'role = "dev"'), "'role' is 'dev'"),
         (MINIMAL.replace("seed = 10", ""), "field 'seed' is required"),
         (MINIMAL.replace('name = "train"', 'name = "a b"'), "simple name"),
@@ -157,3 +185,18 @@ def test_the_names_of_the_one_module_still_import() -> None:
 
     missing = [n for n in OLD_NAMES if n not in experiment.__all__ or not hasattr(experiment, n)]
     assert missing == []
+
+
+def test_a_dose_level_out_of_range_is_caught_before_anything_runs(tmp_path: Path) -> None:
+    from trajcheck.eval.experiment import plan_dose_runs
+
+    text = MINIMAL + (
+        '[[dose_response.faults]]\nkind = "link_mass_scale"\nlink = "l_lleg"\n'
+        "levels = [2.0, 1e300]\n"
+    )
+    with pytest.raises(
+        ScenarioError,
+        match=r"faults\[0\]: value 1e\+300 out of range \[0\.05, 20\] for link_mass_scale",
+    ):
+        plan_dose_runs(parse_recipe(text, "r.toml"), tmp_path)
+    assert list(tmp_path.iterdir()) == []
