@@ -18,12 +18,12 @@ from pathlib import Path
 
 import numpy as np
 import pyarrow as pa
-import pyarrow.parquet as pq
 from rosbags.rosbag1 import Writer as Writer1
 from rosbags.rosbag2 import StoragePlugin
 from rosbags.rosbag2 import Writer as Writer2
 from rosbags.typesys import Stores, get_typestore
 
+from trajcheck.core import parquet
 from trajcheck.core.files import atomic_write, write_text_atomic
 from trajcheck.core.robot import JOINT_NAMES
 from trajcheck.simulate.errors import RecordingError
@@ -180,7 +180,10 @@ def write_run(rec: RecordedRun, out_dir: str | Path, fmt: str) -> Path:
     if fmt == "bag":
         atomic_write(final, lambda tmp: _write_ros1(rec, _fresh(tmp)))
     elif fmt == "parquet":
-        atomic_write(final, lambda tmp: pq.write_table(parquet_table(rec), tmp, compression="zstd"))
+        # Page checksums (`core.parquet`): ingest verifies them, so damage is caught.
+        atomic_write(
+            final, lambda tmp: parquet.write_table(parquet_table(rec), tmp, compression="zstd")
+        )
     else:
         plugin = StoragePlugin.MCAP if fmt == "mcap" else StoragePlugin.SQLITE3
         _write_ros2_folder(rec, final, plugin)

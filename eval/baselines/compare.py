@@ -16,6 +16,7 @@ import numpy as np
 import pandas as pd
 
 from trajcheck.core.files import atomic_write
+from trajcheck.core.parquet import WRITE_OPTIONS
 from trajcheck.eval.baselines.calibrated import CALIBRATION_PARAMS, CalibratedBaseline, run_arrays
 from trajcheck.eval.engines.scores import META_FILE, RUNS_FILE, SAMPLES_DIR, write_meta
 from trajcheck.eval.report.metrics import RunTruth
@@ -94,8 +95,9 @@ def write_scores(path: str | Path, samples: pd.DataFrame, runs: pd.DataFrame, **
 
 
 def write_frame(frame: pd.DataFrame, path: Path) -> Path:
-    """Write `frame` as the Parquet file `path` (no index), atomically (`core.files`)."""
-    return atomic_write(path, lambda tmp: frame.to_parquet(tmp, index=False))
+    """Write `frame` as the Parquet file `path` (no index), atomically (`core.files`), with
+    page checksums (`core.parquet.WRITE_OPTIONS`)."""
+    return atomic_write(path, lambda tmp: frame.to_parquet(tmp, index=False, **WRITE_OPTIONS))
 
 
 def compare_scores(

@@ -20,7 +20,7 @@ import torch
 from trajcheck.eval.detect.alignment import register_offset
 from trajcheck.eval.detect.calibration import first_alarm, run_mean_statistic, run_statistic
 from trajcheck.eval.detect.curve import GridCurve
-from trajcheck.eval.detect.labels import LABELS, run_verdict
+from trajcheck.eval.detect.labels import LABELS, missing_channels, run_verdict, verdict_reason
 from trajcheck.eval.detect.local_stats import LocalStats, predictive_score
 from trajcheck.eval.detect.projection import GroupedCurve, group_curve, project
 from trajcheck.eval.errors import MissingChannelsError
@@ -132,11 +132,11 @@ def score_run(model: ScoringModel, t: torch.Tensor, y: torch.Tensor) -> RunScore
     known = _known(model, tm, inside, n_runs, n_present, g_idx)
     # The tail probabilities are computed on the CPU (scipy), the same on every device.
     known_np = known.cpu().numpy()
-    n_np = n_runs.cpu().numpy()
+    dof_np = st.dof[node, g_idx].cpu().numpy()  # effective degrees of freedom (§5.5)
     ratio_np = predictive_score(
-        np.where(known_np, d2.cpu().numpy(), np.nan), n_np, n_present.cpu().numpy(), model.beta
+        np.where(known_np, d2.cpu().numpy(), np.nan), dof_np, n_present.cpu().numpy(), model.beta
     )
-    channel_excess = _channel_excess(model, node, g_idx, u, known_np, n_np)
+    channel_excess = _channel_excess(model, node, g_idx, u, known_np)
     score, label, group_label = _labels(ratio_np)
     t_np = t.cpu().numpy()
     stat = run_statistic(t_np, ratio_np, window_s=model.smooth_s, cap=model.cap)
@@ -243,15 +243,14 @@ def _channel_excess(
     g_idx: torch.Tensor,
     u: torch.Tensor,
     known_np: np.ndarray,
-    n_np: np.ndarray,
 ) -> np.ndarray:
     """(N, C) each channel's own predictive score (d = 1) where its group is known; NaN else."""
     st = model.stats
     sd = torch.diagonal(st.cov[node, g_idx], dim1=-2, dim2=-1).sqrt()
     zc = (u / sd).cpu().numpy()
-    n3 = np.broadcast_to(n_np[..., None], zc.shape)
+    dof = st.dof_channel[node, g_idx].cpu().numpy()  # (N, G, d), docs/method.md §7
     excess = predictive_score(
-        np.where(known_np[..., None], zc * zc, np.nan), n3, np.ones_like(n3), model.beta
+        np.where(known_np[..., None], zc * zc, np.nan), dof, np.ones_like(dof), model.beta
     )
     C = model.mean.shape[0]
     channel_excess = np.full((u.shape[0], C), np.nan)
@@ -305,7 +304,9 @@ def score_frame(
         "unknown" where the model has too little support), in each run's time order.
       runs: one row per run: run_id, verdict, statistic (max of the two run statistics over
         their thresholds), threshold (1.0: the scale of `statistic`), first_anomaly_s (seconds
-        on the run's t, NaN if none), top_channels (list of channel names), offset_s,
+        on the run's t, NaN if none), top_channels (list of channel names), reason (why the
+        verdict is what it is where there is something to say, e.g. the model channels null in
+        most of the run's samples, which make a run without an alarm unknown; else None), offset_s,
         n_samples, known_fraction, statistic_window / threshold_window (short-window
         statistic), statistic_run / threshold_run (whole-run mean), model_hash.
     """
@@ -324,7 +325,7 @@ def score_frame(
         y = torch.as_tensor(y_np, device=device)
         rs = score_run(model, t, y)
         sample_parts.append(_sample_rows(det, run_id, t_np, rs))
-        run_rows.append(_run_row(det, run_id, t_np, rs, top))
+        run_rows.append(_run_row(det, run_id, t_np, rs, top, _null_fraction(det, y_np)))
     samples = pd.concat(sample_parts, ignore_index=True) if sample_parts else _empty_samples(det)
     runs = pd.DataFrame(run_rows, columns=list(_RUN_COLUMNS))
     return samples, runs
@@ -341,6 +342,12 @@ def _check_columns(det: Detector, df: pd.DataFrame) -> None:
             f"runs to score lack {len(missing)} column(s) the model needs: "
             f"{', '.join(missing[:8])}{' ...' if len(missing) > 8 else ''}"
         )
+
+
+def _null_fraction(det: Detector, y: np.ndarray) -> dict[str, float]:
+    """Model channel -> share (0..1) of the run's samples where it is null. y: (N, C)."""
+    nulls = np.isnan(y).mean(axis=0) if len(y) else np.ones(y.shape[1])
+    return {c: float(f) for c, f in zip(det.channels_, nulls, strict=True)}
 
 
 def _sample_rows(det: Detector, run_id: object, t: np.ndarray, rs: RunScores) -> pd.DataFrame:
@@ -360,15 +367,22 @@ def _sample_rows(det: Detector, run_id: object, t: np.ndarray, rs: RunScores) ->
 
 
 def _run_row(
-    det: Detector, run_id: object, t: np.ndarray, rs: RunScores, top: int
+    det: Detector,
+    run_id: object,
+    t: np.ndarray,
+    rs: RunScores,
+    top: int,
+    null_fraction: dict[str, float],
 ) -> dict[str, object]:
-    """One run's row of `score_frame`'s runs: the verdict and its evidence (docs/method.md
-    §6.4, §7). t: (N,) seconds."""
+    """One run's row of `score_frame`'s runs: the verdict, why, and its evidence (docs/method.md
+    §6.4, §7). t: (N,) seconds; null_fraction: model channel -> share of the run's samples in
+    which it is null (0..1)."""
     thr_w, thr_r = (float(x) for x in det.thresholds_)
     combined = max(rs.statistic / thr_w, rs.statistic_run / thr_r)
     anomalous = combined > 1.0
     known_fraction = float(np.isfinite(rs.score).mean()) if len(t) else 0.0
-    verdict = run_verdict(anomalous, known_fraction, det.min_known_fraction)
+    missing = missing_channels(null_fraction, det.min_known_fraction)
+    verdict = run_verdict(anomalous, known_fraction, det.min_known_fraction, missing)
     top_channels, _ = _attribution(rs, det.channels_, anomalous, top)
     return {
         "run_id": run_id,
@@ -377,6 +391,7 @@ def _run_row(
         "threshold": 1.0,
         "first_anomaly_s": _first_anomaly(det, t, rs, thr_w, anomalous),
         "top_channels": top_channels,
+        "reason": verdict_reason(verdict, known_fraction, det.min_known_fraction, missing),
         "offset_s": rs.offset_s,
         "n_samples": len(t),
         "known_fraction": known_fraction,
@@ -410,6 +425,7 @@ _RUN_COLUMNS = (
     "threshold",
     "first_anomaly_s",
     "top_channels",
+    "reason",
     "offset_s",
     "n_samples",
     "known_fraction",

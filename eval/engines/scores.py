@@ -7,9 +7,13 @@ A SCORES folder holds
     SCORES/meta.json                  optional: what wrote it (lake, model), for `trajcheck report`
 
 Every file is written to a temporary name and renamed into place (`write_atomic`), so a crash
-leaves the old files. Every run row records the model's hash and the run's source hash: the
-scoring plan (`plan_scoring`) skips runs already scored by the same model, so a nightly job over
-a growing lake does only the new work; `commit_runs` merges new rows into runs.parquet. Both
+leaves the old files; every Parquet page carries a checksum, verified by the readers
+(`core.parquet`), so a damaged file is an error naming it. A SCORES folder never lies inside a
+lake, nor a lake inside it (`check_out_folder`): hive readers of the lake would read it.
+
+Every run row records the model's hash and the run's source hash: the scoring plan
+(`plan_scoring`) skips runs already scored by the same model, so a nightly job over a growing
+lake does only the new work; `commit_runs` merges new rows into runs.parquet. Both
 engines (`engines.local`, `engines.ray`) write through this module, so they write the same files;
 `read_runs` (the engines, incremental scoring) and `read_scores_folder` (the report) read them.
 """
@@ -26,6 +30,8 @@ import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from trajcheck.core import parquet
+from trajcheck.core.errors import ParquetChecksumError
 from trajcheck.core.files import atomic_write, write_text_atomic
 from trajcheck.core.jsonio import to_json
 from trajcheck.eval.detect.labels import VERDICTS
@@ -33,9 +39,11 @@ from trajcheck.eval.errors import (
     EmptySelectionError,
     IncompatibleModelError,
     MissingChannelsError,
+    OutputFolderError,
     ReportError,
 )
 from trajcheck.ingest import LAKE_SCHEMA_VERSION, Lake
+from trajcheck.ingest.layout import RUNS, SAMPLES
 
 if TYPE_CHECKING:
     from trajcheck.eval.detect.estimator import Detector
@@ -54,6 +62,7 @@ __all__ = [
     "Selection",
     "as_lake",
     "check_compatible",
+    "check_out_folder",
     "check_tables",
     "commit_runs",
     "plan_scoring",
@@ -100,6 +109,7 @@ RUNS_SCHEMA = pa.schema(
         ("threshold", pa.float64()),
         ("first_anomaly_s", pa.float64()),
         ("top_channels", pa.list_(pa.string())),
+        ("reason", pa.string()),  # why the verdict is unknown (missing channels, ...), or null
         ("offset_s", pa.float64()),
         ("n_samples", pa.int64()),
         ("known_fraction", pa.float64()),
@@ -117,8 +127,9 @@ RUNS_SCHEMA = pa.schema(
 
 
 def write_atomic(table: pa.Table, path: Path) -> None:
-    """Write `table` as the Parquet file `path`, all or nothing (`core.files.atomic_write`)."""
-    atomic_write(path, lambda tmp: pq.write_table(table, tmp))
+    """Write `table` as the Parquet file `path`, all or nothing (`core.files.atomic_write`),
+    with page checksums (`core.parquet`)."""
+    atomic_write(path, lambda tmp: parquet.write_table(table, tmp))
 
 
 def samples_file(out: Path, run_id: str) -> Path:
@@ -142,7 +153,8 @@ def commit_runs(out: Path, table: pd.DataFrame, pending: Sequence[pd.DataFrame])
     """Merge new run rows (replacing older rows of the same run) and rewrite runs.parquet.
 
     table: the runs table so far; pending: new rows (`score_frame`'s runs + source_sha256).
-    Returns the merged table, sorted by run_id, as written. Nothing pending and runs.parquet
+    Returns the merged table, sorted by run_id, as written (and as `read_runs` reads it back:
+    RUNS_SCHEMA's columns and types). Nothing pending and runs.parquet
     already there: nothing is written.
     """
     if pending:
@@ -152,13 +164,17 @@ def commit_runs(out: Path, table: pd.DataFrame, pending: Sequence[pd.DataFrame])
     elif (out / RUNS_FILE).exists():
         return table
     table = table.sort_values("run_id", kind="stable", ignore_index=True)
-    cols = {name: table.get(name) for name in RUNS_SCHEMA.names}
-    arrow = pa.Table.from_pydict(
-        {k: (list(v) if v is not None else [None] * len(table)) for k, v in cols.items()},
+    arrow = pa.Table.from_arrays(
+        [
+            # from_pandas: a NaN in a text column (pandas' missing value) is a null.
+            pa.array(list(table[f.name]) if f.name in table else [None] * len(table),
+                     type=f.type, from_pandas=True)
+            for f in RUNS_SCHEMA
+        ],
         schema=RUNS_SCHEMA,
-    )
+    )  # fmt: skip
     write_atomic(arrow, out / RUNS_FILE)
-    return table
+    return arrow.to_pandas()  # what `read_runs` gives back
 
 
 # -- reading ---------------------------------------------------------------------------------
@@ -171,7 +187,9 @@ def read_runs(out: str | Path) -> pd.DataFrame:
     if not path.exists():
         return RUNS_SCHEMA.empty_table().to_pandas()
     try:
-        return pq.read_table(path, schema=RUNS_SCHEMA).to_pandas()
+        return parquet.read_table(path, schema=RUNS_SCHEMA).to_pandas()
+    except ParquetChecksumError:
+        raise
     except (OSError, ValueError) as err:  # pyarrow's errors derive from these
         raise ReportError(f"{path}: not a SCORES runs table ({err})") from err
 
@@ -206,12 +224,14 @@ def read_scores_folder(
     if samples and not samples_dir.exists():
         raise ReportError(f"{path}: {SAMPLES_DIR}/ is missing; is this a SCORES folder?")
     try:
-        runs = pd.read_parquet(runs_file)
+        runs = parquet.read_table(runs_file).to_pandas()
         if samples:
             cols = None if columns is None else list(dict.fromkeys([*SAMPLE_COLUMNS, *columns]))
-            frame = pd.read_parquet(samples_dir, columns=cols)
+            frame = parquet.read_table(samples_dir, columns=cols).to_pandas()
         else:
             frame = pd.DataFrame(columns=list(SAMPLE_COLUMNS))
+    except ParquetChecksumError:
+        raise
     except (OSError, ValueError) as err:  # pyarrow's errors derive from these
         raise ReportError(f"{path}: cannot read the SCORES Parquet files: {err}") from err
     check_tables(path, runs, frame)
@@ -327,6 +347,29 @@ def check_compatible(det: Detector, lake: Lake, runs: pd.DataFrame) -> None:
             )
 
 
+def _is_lake(folder: Path) -> bool:
+    """Whether `folder` has a lake's two tables (runs/ and samples/ folders)."""
+    return (folder / RUNS).is_dir() and (folder / SAMPLES).is_dir()
+
+
+def check_out_folder(lake: Lake, out: Path) -> None:
+    """Raise OutputFolderError where the SCORES folder `out` is, or lies inside, a lake (the
+    one scored or any other), or where the lake lies inside `out`: either would mix SCORES'
+    Parquet files with the lake's and break every Hive read of the lake."""
+    out_r, lake_r = out.resolve(), lake.path.resolve()
+    inside = next((a for a in (out_r, *out_r.parents) if a == lake_r or _is_lake(a)), None)
+    if inside is not None:
+        raise OutputFolderError(
+            f"{out}: the SCORES folder would be inside the lake {inside}; "
+            "write it outside the lake (e.g. next to it)"
+        )
+    if out_r in lake_r.parents:
+        raise OutputFolderError(
+            f"{out}: the lake {lake.path} is inside this SCORES folder; "
+            "write SCORES to a folder of its own, outside the lake"
+        )
+
+
 def plan_scoring(
     det: Detector, lake: Lake, out: Path, where: Mapping[str, str] | None, force: bool
 ) -> tuple[ScoreReport, list[str], dict[str, Any], pd.DataFrame]:
@@ -337,6 +380,7 @@ def plan_scoring(
     when SCORES already has a row for it with this model's hash and the same source hash,
     unless `force`. Raises before anything is written.
     """
+    check_out_folder(lake, out)
     runs = select_runs(lake, where)
     check_compatible(det, lake, runs)
     existing = read_runs(out)
@@ -380,8 +424,8 @@ def prepare_scoring(
     """Every engine's first step: check `detector` is fitted, plan (`plan_scoring`: `where`
     selects the runs, `force` rescores runs already scored) and create SCORES/samples/.
 
-    Raises (NotFittedError, EmptySelectionError, IncompatibleModelError, MissingChannelsError)
-    before anything is written.
+    Raises (NotFittedError, OutputFolderError, EmptySelectionError, IncompatibleModelError,
+    MissingChannelsError) before anything is written.
     """
     det = detector.check_fitted()
     lake, out = as_lake(lake), Path(out)

@@ -104,6 +104,7 @@ def _run_rows(
                 "top_channels": [
                     str(c) for c in (r["top_channels"] if r["top_channels"] is not None else [])
                 ],
+                "reason": _text_or_none(r.get("reason")),
                 "truth": None if tr is None else (ANOMALOUS if tr.anomalous else NORMAL),
                 "fault_onset_s": None if tr is None else tr.onset_s,
                 "training": run_id in excluded,
@@ -111,6 +112,11 @@ def _run_rows(
         )
     rows.sort(key=lambda x: (x["scenario"], x["run_id"]))
     return rows
+
+
+def _text_or_none(value: object) -> str | None:
+    """A SCORES text cell as str; None for null, NaN or an empty string (no reason given)."""
+    return value if isinstance(value, str) and value else None
 
 
 def _per_scenario(rows: Iterable[Mapping[str, Any]]) -> list[dict[str, Any]]:
@@ -172,6 +178,7 @@ RUN_HEADERS = [
     "first anomaly (s)",
     "top channels",
     "truth",
+    "reason",
 ]
 METRIC_HEADERS = ["metric", "value", "bootstrap interval over runs", "n"]
 
@@ -236,7 +243,8 @@ def _calibration_row(key: str, label: str, m: Mapping[str, Any], level: int) -> 
 
 
 def run_table(summary: Mapping[str, Any]) -> list[list[str]]:
-    """Rows (scenario, run, verdict, statistic / threshold, first anomaly, top channels, truth)."""
+    """Rows (scenario, run, verdict, statistic / threshold, first anomaly, top channels, truth,
+    reason); reason is empty where SCORES gives none (`runs.parquet`'s `reason` column)."""
     out = []
     for r in summary["runs"]:
         stat = "n/a" if r["statistic"] is None else f"{r['statistic']:.3g}"
@@ -254,6 +262,7 @@ def run_table(summary: Mapping[str, Any]) -> list[list[str]]:
                 first,
                 ", ".join(r["top_channels"][:3]),
                 truth,
+                r["reason"] or "",
             ]
         )
     return out

@@ -387,3 +387,34 @@ def test_old_version_model_files_are_refused_with_refit(tmp_path: Path, trained:
         f"{old}: detector format version 1, this trajcheck reads version {FORMAT_VERSION}; "
         "refit the model with `trajcheck fit`"
     )
+
+
+def test_a_run_missing_a_joint_is_unknown_with_the_reason(trained: Detector, test_runs) -> None:
+    gone = [f"l_leg_kny.{f}" for f in ("position", "velocity", "effort")]
+    normal = test_runs["normal1"]
+    whole = normal.assign(**dict.fromkeys(gone, np.nan)).assign(run_id="whole")
+    most = normal.assign(run_id="most")
+    n = len(most)
+    most.loc[most.index[: int(0.7 * n)], gone] = np.nan  # null in 70 % of the samples
+    some = normal.assign(run_id="some")
+    some.loc[some.index[: int(0.3 * n)], gone] = np.nan  # null in 30 %: still judged
+    knee = test_runs["knee1"].assign(**dict.fromkeys([f"r_leg_kny.{f}" for f in ("position",
+        "velocity", "effort")], np.nan))  # fmt: skip
+    _, runs = trained.score(pd.concat([normal, whole, most, some, knee]))
+    by_id = runs.set_index("run_id")
+    # The other knee alone looks normal: no alarm, most samples known (was "normal").
+    assert by_id.loc["whole", "statistic"] < 1.0
+    assert by_id.loc["whole", "known_fraction"] > 0.9
+    assert by_id.loc[["normal1", "some"], "verdict"].tolist() == ["normal", "normal"]
+    assert by_id.loc[["normal1", "some"], "reason"].isna().all()
+    assert by_id.loc["whole", "verdict"] == "unknown"
+    assert by_id.loc["whole", "reason"] == (
+        "channels missing in most samples: l_leg_kny.position (100 % null), "
+        "l_leg_kny.velocity (100 % null), l_leg_kny.effort (100 % null)"
+    )
+    assert by_id.loc["most", "verdict"] == "unknown"
+    assert by_id.loc["most", "reason"].startswith("channels missing in most samples: ")
+    assert "l_leg_kny.effort (70 % null)" in by_id.loc["most", "reason"]
+    # An alarm from the channels present still wins; the reason says what was missing.
+    assert by_id.loc["knee1", "verdict"] == "anomalous"
+    assert "r_leg_kny.effort (100 % null)" in by_id.loc["knee1", "reason"]
