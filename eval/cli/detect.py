@@ -11,7 +11,7 @@ from typing import TYPE_CHECKING, Annotated
 
 import typer
 
-from trajcheck.eval.cli.support import user_errors
+from trajcheck.eval.cli.support import EXIT_FLAGGED, FailOnOption, echo_failing, user_errors
 
 if TYPE_CHECKING:
     from trajcheck.eval.detect.estimator import Detector
@@ -123,13 +123,18 @@ def score(
             help="Ray cluster to join (auto, HOST:PORT, ray://HOST:PORT); default: a local Ray.",
         ),
     ] = None,
+    fail_on: FailOnOption = None,
 ) -> None:
     """Score runs in the lake against a fitted detector.
+
+    Writes SCORES (samples/, runs.parquet, meta.json: lake, model, selection, versions), so
+    `trajcheck report SCORES --out DIR` needs nothing else.
     \f
 
-    Writes the SCORES folder `out` and prints `score_summary`. `--address` without
-    `--engine ray` or a bad `--where` raises `typer.BadParameter`; a missing model file
-    raises `DetectorFileError` (an `EvalError`, which `trajcheck` turns into `Error: ...`).
+    Prints `score_summary`; with `fail_on`, names the selected runs that fail it on stderr and
+    raises `typer.Exit(EXIT_FLAGGED)`. `--address` without `--engine ray` or a bad `--where`
+    raises `typer.BadParameter`; a missing model file raises `DetectorFileError` (an
+    `EvalError`, which `trajcheck` turns into `Error: ...`).
     """
     from trajcheck.eval.detect.estimator import Detector
     from trajcheck.eval.engines.local import score_lake
@@ -156,21 +161,35 @@ def score(
     else:
         det = Detector.load(model, device=device)
         report = score_lake(det, lake, out, where=parse_where(where), force=force)
+    from trajcheck.eval.experiment.job import record_scores
+
+    record_scores(out, det, lake, model, parse_where(where))
     typer.echo(score_summary(report, out))
+    if fail_on is not None:
+        _check_policy(report, lake, fail_on.verdicts())
+
+
+def _check_policy(report: ScoreReport, lake: Path, verdicts: tuple[str, ...]) -> None:
+    """Name the runs of this call whose verdict is in `verdicts` and exit EXIT_FLAGGED."""
+    from trajcheck.eval.experiment.job import failing_runs, selected_runs
+    from trajcheck.eval.report.render import run_names
+
+    rows = selected_runs(report).to_dict("records")
+    failing = failing_runs(rows, verdicts, run_names(lake))
+    if failing:
+        echo_failing(failing, verdicts)
+        raise typer.Exit(EXIT_FLAGGED)
 
 
 def score_summary(report: ScoreReport, out: Path) -> str:
     """`trajcheck score`'s one line: runs scored and skipped, their verdict counts, the folder.
 
-    The counts are over the runs this call scored or skipped, verdicts in alphabetical order.
+    The counts are over the runs this call scored or skipped, verdicts in alphabetical order
+    (`experiment.job.score_line`, which `trajcheck run` prints too).
     """
-    rows = report.runs[report.runs["run_id"].isin(report.scored + report.skipped)]
-    counts = rows["verdict"].value_counts().to_dict()
-    summary = ", ".join(f"{counts[k]} {k}" for k in sorted(counts))
-    return (
-        f"scored {len(report.scored)} runs, skipped {len(report.skipped)} already scored; "
-        f"{summary or 'no runs'}; wrote {out}"
-    )
+    from trajcheck.eval.experiment.job import score_line
+
+    return score_line(report, out)
 
 
 def register(app: typer.Typer) -> None:

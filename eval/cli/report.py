@@ -3,25 +3,21 @@
 from __future__ import annotations
 
 from collections.abc import Iterable
-from enum import Enum
 from pathlib import Path
 from typing import Annotated
 
 import typer
 
-from trajcheck.eval.cli.support import FiguresOption, user_errors
+from trajcheck.eval.cli.support import (
+    EXIT_FLAGGED,
+    FailOn,
+    FailOnOption,
+    FiguresOption,
+    echo_failing,
+    user_errors,
+)
 
 __all__ = ["EXIT_FLAGGED", "FailOn", "flagged", "register", "report"]
-
-#: Exit status of `--fail-on` when a run matches (1 is for errors, 2 for unbuilt commands).
-EXIT_FLAGGED = 3
-
-
-class FailOn(str, Enum):
-    """Which verdicts make `--fail-on` exit non-zero."""
-
-    anomalous = "anomalous"
-    unknown = "unknown"  # anomalous or unknown: nothing the detector could not vouch for
 
 
 def flagged(verdicts: Iterable[str], fail_on: FailOn | None) -> bool:
@@ -29,10 +25,7 @@ def flagged(verdicts: Iterable[str], fail_on: FailOn | None) -> bool:
 
     `anomalous` fails on an anomalous run; `unknown` on an anomalous or unknown one.
     """
-    if fail_on is None:
-        return False
-    bad = {"anomalous"} if fail_on is FailOn.anomalous else {"anomalous", "unknown"}
-    return not bad.isdisjoint(verdicts)
+    return fail_on is not None and not set(fail_on.verdicts()).isdisjoint(verdicts)
 
 
 def report(
@@ -53,14 +46,7 @@ def report(
             "metrics (default: the one SCORES records).",
         ),
     ] = None,
-    fail_on: Annotated[
-        FailOn | None,
-        typer.Option(
-            "--fail-on",
-            help=f"Exit with status {EXIT_FLAGGED} when any run is anomalous (or, with "
-            "'unknown', anomalous or unknown): for nightly jobs.",
-        ),
-    ] = None,
+    fail_on: FailOnOption = None,
     as_json: Annotated[
         bool, typer.Option("--json", help="Print the summary as JSON instead of the table.")
     ] = False,
@@ -78,9 +64,10 @@ def report(
     Where the lake has ground truth, adds the metrics with bootstrap intervals over runs.
     \f
 
-    Writes `out`/report.md and `out`/report.html, prints the summary (table or JSON) and
-    raises `typer.Exit(EXIT_FLAGGED)` when `flagged(...)`. A missing SCORES folder, lake or
-    model file raises `ReportError` (an `EvalError`; `trajcheck` prints `Error: ...`).
+    Writes `out`/report.md and `out`/report.html, prints the summary (table or JSON) and,
+    when `flagged(...)`, names the failing runs on stderr and raises
+    `typer.Exit(EXIT_FLAGGED)`. A missing SCORES folder, lake or model file raises
+    `ReportError` (an `EvalError`; `trajcheck` prints `Error: ...`).
     """
     from trajcheck.eval.report import print_summary, report_from_paths, summary_json
 
@@ -92,7 +79,12 @@ def report(
     else:
         print_summary(result.summary)
         typer.echo(f"Report: {result.html} and {result.markdown}")
-    if flagged((r["verdict"] for r in result.summary["runs"]), fail_on):
+    if fail_on is not None and flagged((r["verdict"] for r in result.summary["runs"]), fail_on):
+        from trajcheck.eval.experiment.job import failing_runs
+
+        rows = result.summary["runs"]
+        names = {r["run_id"]: r.get("name") or r["run_id"] for r in rows}
+        echo_failing(failing_runs(rows, fail_on.verdicts(), names), fail_on.verdicts())
         raise typer.Exit(EXIT_FLAGGED)
 
 

@@ -1,14 +1,19 @@
-"""What every `trajcheck` subcommand module shares: error handling, exit codes, progress bars.
+"""What every `trajcheck` subcommand module shares: error handling, exit codes, progress bars,
+the exit policy (`--fail-on`) and the quiet default.
 
 The one place where a library error becomes one `Error: ...` line and exit status 1
 (`user_errors`): the command functions themselves raise the stages' errors, so that Python
 callers and tests see the error, and `trajcheck` wraps each command when it registers it.
+Third-party warnings stay off stderr unless `trajcheck --verbose` (`quiet`).
 """
 
 from __future__ import annotations
 
+import enum
 import functools
-from collections.abc import Callable
+import logging
+import warnings
+from collections.abc import Callable, Iterable, Mapping
 from typing import TYPE_CHECKING, Annotated, Any, TypeVar
 
 import typer
@@ -17,12 +22,17 @@ if TYPE_CHECKING:
     from rich.progress import Progress
 
 __all__ = [
+    "EXIT_FLAGGED",
     "EXIT_NOT_AVAILABLE",
     "USER_ERRORS",
+    "FailOn",
+    "FailOnOption",
     "FiguresOption",
     "SimulationJobsOption",
+    "echo_failing",
     "not_available",
     "progress_bar",
+    "quiet",
     "user_error_types",
     "user_errors",
 ]
@@ -33,6 +43,9 @@ USER_ERRORS: tuple[type[Exception], ...]
 #: Exit status for a subcommand that is planned but not built yet.
 EXIT_NOT_AVAILABLE = 2
 
+#: Exit status when `--fail-on` (or a job's `fail_on`) matches a run (1 is for errors).
+EXIT_FLAGGED = 3
+
 F = TypeVar("F", bound=Callable[..., Any])
 
 #: `--figures/--no-figures` (`report`, `demo`).
@@ -42,6 +55,57 @@ FiguresOption = Annotated[bool, typer.Option("--figures/--no-figures", help="Dra
 SimulationJobsOption = Annotated[
     int, typer.Option("--jobs", "-j", min=1, help="Simulation processes.")
 ]
+
+
+class FailOn(str, enum.Enum):
+    """Which verdicts make `--fail-on` exit with EXIT_FLAGGED."""
+
+    anomalous = "anomalous"
+    unknown = "unknown"  # anomalous or unknown: nothing the detector could not vouch for
+
+    def verdicts(self) -> tuple[str, ...]:
+        """The verdicts that fail: ("anomalous",), or ("anomalous", "unknown")."""
+        return ("anomalous",) if self is FailOn.anomalous else ("anomalous", "unknown")
+
+
+#: `--fail-on anomalous|unknown` (`score`, `report`).
+FailOnOption = Annotated[
+    FailOn | None,
+    typer.Option(
+        "--fail-on",
+        help=f"Exit with status {EXIT_FLAGGED} when any run is anomalous (or, with 'unknown', "
+        "anomalous or unknown), naming the runs on stderr: for nightly jobs.",
+    ),
+]
+
+
+def echo_failing(failing: Iterable[Mapping[str, Any]], verdicts: Iterable[str]) -> None:
+    """Say on stderr which runs fail the exit policy: one line of counts, one line a run.
+
+    failing: rows with run_id, verdict and name (the run's source file, `report.run_names`);
+    verdicts: the policy's verdicts (`fail_on`), named in the first line.
+    """
+    rows = list(failing)
+    policy = " or ".join(verdicts)
+    typer.echo(f"Failed: {len(rows)} run(s) {policy} (fail_on {policy}):", err=True)
+    for r in rows:
+        name = r.get("name") or r["run_id"]
+        label = name if name == r["run_id"] else f"{name} ({r['run_id']})"
+        typer.echo(f"  {r['verdict']}: {label}", err=True)
+
+
+def quiet(verbose: bool) -> None:
+    """Keep third-party warnings and log records off stderr unless `verbose`.
+
+    Sets the Python warning filter (torch's and pandas' warnings are Python warnings) and the
+    root logger's level, in this process.
+    """
+    if verbose:
+        warnings.simplefilter("default")
+        logging.basicConfig(level=logging.INFO)
+    else:
+        warnings.simplefilter("ignore")
+        logging.getLogger().setLevel(logging.ERROR)
 
 
 def user_error_types() -> tuple[type[Exception], ...]:

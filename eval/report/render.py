@@ -33,6 +33,8 @@ __all__ = [
     "print_summary",
     "read_scores",
     "report_from_paths",
+    "run_label",
+    "run_names",
     "summarize",
     "summary_json",
     "truth_from_lake",
@@ -148,6 +150,30 @@ def report_from_paths(
     )
     drawn = flagged_figures(summary, scores, truth, source) if source is not None else []
     return write_report(summary, out_dir, drawn)
+
+
+def run_label(source_path: object, run_key: object = None) -> str:
+    """How a report names a run: its source file's name, and the run key of a multi-run file
+    ("fleet.parquet [walk_3]"); "" when the source is unknown."""
+    name = Path(str(source_path)).name if isinstance(source_path, str) and source_path else ""
+    if name and isinstance(run_key, str) and run_key:
+        return f"{name} [{run_key}]"
+    return name
+
+
+def run_names(lake: str | Path | None) -> dict[str, str]:
+    """run_id -> `run_label` of every run in the lake at `lake` ({} when there is no lake)."""
+    if lake is None or not Path(lake).is_dir():
+        return {}
+    from trajcheck.ingest import Lake
+
+    runs = Lake(lake).runs()
+    keys = runs["run_key"] if "run_key" in runs else [None] * len(runs)
+    names = {
+        str(rid): run_label(src, key)
+        for rid, src, key in zip(runs["run_id"], runs["source_path"], keys, strict=True)
+    }
+    return {rid: name for rid, name in names.items() if name}
 
 
 def _recorded(given: str | Path | None, recorded: object, base: Path) -> Path | None:
