@@ -6,8 +6,10 @@ its module, raising the stages' errors, which `user_errors` maps to `Error: ...`
 
 from __future__ import annotations
 
+import importlib.metadata
 import subprocess
 import sys
+import warnings
 from pathlib import Path
 from types import SimpleNamespace
 
@@ -22,14 +24,21 @@ from trajcheck.eval.cli.compare import compare, parse_methods
 from trajcheck.eval.cli.demo import demo, wants_model_only
 from trajcheck.eval.cli.detect import Engine, fit, fit_summary, parse_where, score, score_summary
 from trajcheck.eval.cli.simulate import simulate
-from trajcheck.eval.cli.support import USER_ERRORS, user_error_types, user_errors
+from trajcheck.eval.cli.support import (
+    USER_ERRORS,
+    FailOn,
+    echo_failing,
+    quiet,
+    user_error_types,
+    user_errors,
+)
 from trajcheck.eval.engines import ScoreReport
 from trajcheck.eval.errors import DetectorFileError, EvalError, RecipeError
 from trajcheck.ingest.errors import IngestError
 from trajcheck.model.errors import ModelError
 from trajcheck.simulate.errors import ScenarioError, SimulateError
 
-PLANNED = ("simulate", "ingest", "fit", "score", "report", "demo")
+PLANNED = ("simulate", "ingest", "fit", "score", "report", "run", "info", "demo")
 runner = CliRunner()
 
 
@@ -61,6 +70,15 @@ def test_unbuilt_subcommand_says_so_and_exits_2() -> None:
     with pytest.raises(typer.Exit) as info:
         not_available("report")
     assert info.value.exit_code == EXIT_NOT_AVAILABLE
+
+
+def test_version_prints_the_installed_version() -> None:
+    from trajcheck.core.version import tool_version
+
+    result = runner.invoke(app, ["--version"])
+    assert result.exit_code == 0
+    assert result.stdout == f"trajcheck {tool_version()}\n"
+    assert tool_version() == importlib.metadata.version("trajcheck")
 
 
 def test_importing_the_command_loads_no_stage() -> None:
@@ -99,6 +117,37 @@ def test_user_errors_pass_bugs_and_results_through() -> None:
     with pytest.raises(KeyError, match="a bug keeps"):
         user_errors(bug)()
     assert user_errors(lambda a, b=2: a * b)(21) == 42
+
+
+# -- quiet by default ----------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(("verbose", "shown"), [(False, 0), (True, 1)])
+def test_warnings_stay_off_stderr_unless_verbose(verbose: bool, shown: int) -> None:
+    with warnings.catch_warnings(record=True) as seen:
+        quiet(verbose)
+        warnings.warn("a third-party warning", UserWarning, stacklevel=1)
+    assert len(seen) == shown
+
+
+def test_importing_and_connecting_pybullet_prints_nothing() -> None:
+    # PyBullet's "pybullet build time" banner (stderr) and "argv[0]=" (stdout) stay hidden.
+    code = "from trajcheck.simulate.bullet import direct_client; direct_client().disconnect()"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert (out.stdout, out.stderr) == ("", "")
+
+
+def test_failing_runs_are_named_on_stderr(capsys: pytest.CaptureFixture[str]) -> None:
+    rows = [
+        {"run_id": "r1", "name": "walk_0412.bag", "verdict": "anomalous"},
+        {"run_id": "r2", "name": "r2", "verdict": "unknown"},
+    ]
+    echo_failing(rows, FailOn.unknown.verdicts())
+    assert capsys.readouterr().err == (
+        "Failed: 2 run(s) anomalous or unknown (fail_on anomalous or unknown):\n"
+        "  anomalous: walk_0412.bag (r1)\n"
+        "  unknown: r2\n"
+    )
 
 
 # -- simulate ------------------------------------------------------------------------------------
