@@ -3,6 +3,11 @@
 Each is a rendering of the one summary dict (`trajcheck.eval.report.summary.summarize`) and
 its tables, so the terminal, `--json` and the files never disagree. Figures are
 (file name, caption, PNG bytes) triples (`flagged_figures`).
+
+Text that comes from files (scenario names, run ids and keys, channel names, reasons, paths,
+captions) is escaped for each page: rich markup for the terminal, Markdown and HTML for
+report.md (`markdown_text`, `markdown_code`), HTML for report.html, so it always reads as the
+text it is and never as markup, a link, a table cell or a script.
 """
 
 from __future__ import annotations
@@ -10,7 +15,8 @@ from __future__ import annotations
 import base64
 import html
 import re
-from collections.abc import Mapping, Sequence
+import urllib.parse
+from collections.abc import Callable, Mapping, Sequence
 from typing import TYPE_CHECKING, Any
 
 from trajcheck.core.jsonio import to_json
@@ -20,12 +26,21 @@ from trajcheck.eval.report.summary import METRIC_HEADERS, RUN_HEADERS, metric_ta
 if TYPE_CHECKING:
     from rich.console import Console
 
-__all__ = ["NOTES", "html_page", "markdown_page", "markdown_table", "print_summary"]
+__all__ = [
+    "NOTES",
+    "html_page",
+    "markdown_code",
+    "markdown_page",
+    "markdown_table",
+    "markdown_text",
+    "print_summary",
+]
 
 
 def print_summary(summary: Mapping[str, Any], console: Console | None = None) -> None:
     """The terminal table (rich): runs per scenario, then the metrics where truth exists."""
     from rich.console import Console
+    from rich.markup import escape
     from rich.table import Table
 
     console = console or Console()
@@ -40,7 +55,8 @@ def print_summary(summary: Mapping[str, Any], console: Console | None = None) ->
         if previous is not None and row[0] != previous:
             table.add_section()
         previous = row[0]
-        table.add_row(*row[:2], f"[{style[row[2]]}]{row[2]}[/]", *row[3:])
+        cells = [escape(c) for c in row]  # a name like "[/]" is text, not rich markup
+        table.add_row(*cells[:2], f"[{style[row[2]]}]{cells[2]}[/]", *cells[3:])
     console.print(table)
     rows = metric_table(summary)
     if rows:
@@ -54,17 +70,22 @@ def print_summary(summary: Mapping[str, Any], console: Console | None = None) ->
         console.print("No ground truth for these runs: metrics not computed.")
 
 
-def _intro(summary: Mapping[str, Any]) -> list[str]:
-    """The opening lines: how many runs are anomalous, what was read, the count per scenario."""
+def _intro(
+    summary: Mapping[str, Any], code: Callable[[str], str], text: Callable[[str], str]
+) -> list[str]:
+    """The opening lines: how many runs are anomalous, what was read, the count per scenario.
+
+    code(path) and text(name) format what comes from files for the page (Markdown or HTML).
+    """
     lines = [
         f"{summary['n_anomalous']} of {summary['n_runs']} runs anomalous.",
-        f"Scores: `{summary['scores']}`"
-        + (f"; lake: `{summary['lake']}`" if summary["lake"] else "")
-        + (f"; model: `{summary['model']}`" if summary["model"] else "")
+        f"Scores: {code(str(summary['scores']))}"
+        + (f"; lake: {code(str(summary['lake']))}" if summary["lake"] else "")
+        + (f"; model: {code(str(summary['model']))}" if summary["model"] else "")
         + ".",
     ]
     scen = ", ".join(
-        f"{s['scenario']}: {s[ANOMALOUS]}/{s['runs']} anomalous"
+        f"{text(str(s['scenario']))}: {s[ANOMALOUS]}/{s['runs']} anomalous"
         + (f" ({s[UNKNOWN]} unknown)" if s[UNKNOWN] else "")
         for s in summary["scenarios"]
     )
@@ -84,23 +105,44 @@ NOTES = (
 )
 
 
+#: Control characters (newlines included) would end a table row or a paragraph: a space each.
+_CONTROL = re.compile(r"[\x00-\x1f\x7f-\x9f\u2028\u2029]")
+#: Markdown's inline punctuation: emphasis, code, links and images, table cells, strike-through,
+#: math, headings; and `_` except between two letters or digits (`l_leg_kny` cannot emphasise).
+_MARKDOWN_PUNCTUATION = re.compile(r"[\\`*\[\]|~$#]|(?<![^\W_])_|_(?![^\W_])")
+
+
+def markdown_text(text: str) -> str:
+    """`text` as literal Markdown: it renders as itself, on one line, and cannot start a link,
+    emphasis, code, a table cell or raw HTML (`&`, `<`, `>` as HTML entities, as report.html
+    has them; the rest backslash-escaped)."""
+    flat = _CONTROL.sub(" ", str(text))
+    return html.escape(_MARKDOWN_PUNCTUATION.sub(lambda m: "\\" + m[0], flat), quote=False)
+
+
+def markdown_code(text: str) -> str:
+    """`text` as a Markdown code span: fenced by one backtick more than its longest run of
+    backticks, so nothing inside ends it (code spans show their content verbatim)."""
+    flat = _CONTROL.sub(" ", str(text))
+    fence = "`" * (max((len(m) for m in re.findall(r"`+", flat)), default=0) + 1)
+    pad = " " if flat.startswith("`") or flat.endswith("`") else ""
+    return f"{fence}{pad}{flat}{pad}{fence}"
+
+
 def markdown_table(headers: Sequence[str], rows: Sequence[Sequence[str]]) -> list[str]:
-    """A Markdown (GitHub) table as lines: header, rule, one line per row; `|` in a cell is
-    escaped."""
-
-    def cell(x: str) -> str:
-        return str(x).replace("|", "\\|")
-
+    """A Markdown (GitHub) table as lines: header, rule, one line per row; every cell is
+    literal text (`markdown_text`: a `|` or a newline in a cell stays in the cell)."""
     return [
-        "| " + " | ".join(headers) + " |",
+        "| " + " | ".join(markdown_text(h) for h in headers) + " |",
         "|" + "---|" * len(headers),
-        *("| " + " | ".join(cell(c) for c in row) + " |" for row in rows),
+        *("| " + " | ".join(markdown_text(c) for c in row) + " |" for row in rows),
     ]
 
 
 def markdown_page(summary: Mapping[str, Any], figures: Sequence[tuple[str, str, bytes]]) -> str:
     """report.md: intro, runs table, metrics table and notes, figures linked as figures/NAME."""
-    lines = ["# trajcheck report", "", *_intro(summary), "", "## Runs", ""]
+    intro = _intro(summary, markdown_code, markdown_text)
+    lines = ["# trajcheck report", "", *intro, "", "## Runs", ""]
     lines += markdown_table(RUN_HEADERS, run_table(summary))
     rows = metric_table(summary)
     lines += ["", "## Metrics", ""]
@@ -111,7 +153,8 @@ def markdown_page(summary: Mapping[str, Any], figures: Sequence[tuple[str, str, 
     if figures:
         lines += ["", "## Figures", ""]
         for name, caption, _ in figures:
-            lines += [f"![{caption}](figures/{name})", "", caption, ""]
+            text = markdown_text(caption)
+            lines += [f"![{text}](figures/{urllib.parse.quote(name)})", "", text, ""]
     return "\n".join(lines) + "\n"
 
 
@@ -139,8 +182,8 @@ def _html_table(
     return f"<table><thead><tr>{head}</tr></thead><tbody>{''.join(body)}</tbody></table>"
 
 
-def _inline_code(text: str) -> str:
-    return re.sub(r"`([^`]*)`", r"<code>\1</code>", html.escape(text))
+def _html_code(text: str) -> str:
+    return f"<code>{html.escape(text)}</code>"
 
 
 def html_page(summary: Mapping[str, Any], figures: Sequence[tuple[str, str, bytes]]) -> str:
@@ -150,7 +193,7 @@ def html_page(summary: Mapping[str, Any], figures: Sequence[tuple[str, str, byte
         '<!DOCTYPE html><html lang="en"><head><meta charset="utf-8">',
         f"<title>trajcheck report</title><style>{_CSS}</style></head><body>",
         "<h1>trajcheck report</h1>",
-        *(f"<p>{_inline_code(line)}</p>" for line in _intro(summary)),
+        *(f"<p>{line}</p>" for line in _intro(summary, _html_code, html.escape)),
         "<h2>Runs</h2>",
         _html_table(RUN_HEADERS, run_table(summary), verdict_col=2),
         "<h2>Metrics</h2>",

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import base64
+import html
 import json
 import re
 from collections.abc import Sequence
@@ -344,3 +345,55 @@ def test_report_folder_that_cannot_be_created_is_an_error(scores_dir: Path, tmp_
     blocker.write_text("x")
     with pytest.raises(ReportError, match="cannot create the report folder"):
         build_report(scores_dir, blocker / "out", n_boot=5)
+
+
+#: A scenario name as hostile as a file can make it: a cell rule, HTML, emphasis, a link, code,
+#: strike-through, math, an entity, a backslash, a heading and a newline.
+HOSTILE = "x | <script>alert(1)</script> *em* _u_ [a](http://evil) `c` ~~s~~ $m$ &amp; \\ #h\nnext"
+
+
+def test_report_md_shows_text_from_files_as_text(
+    truth: tuple[dict[str, RunTruth], dict[str, str]], tmp_path: Path
+) -> None:
+    from markdown_it import MarkdownIt
+
+    from trajcheck.eval.report import markdown_page
+
+    scores_dir = _write_scores(tmp_path / "we`ird <i>*x*</i>")
+    truths, scenarios = truth
+    hostile = {r: HOSTILE if s == "mass_x3" else s for r, s in scenarios.items()}
+    summary = summarize(read_scores(scores_dir), truths, hostile, exclude=["train-0"], n_boot=20)
+    md = markdown_page(summary, [("mass-0.png", f"Run mass-0 ({HOSTILE})", b"")])
+    page = MarkdownIt("commonmark").enable(["table", "strikethrough"]).render(md)
+    for markup in ("<script", "<em>", "<strong>", "<a ", "<s>", "<i>", "<h1>#", "<h2>#"):
+        assert markup not in page
+    flat = HOSTILE.replace("\n", " ")
+    rows = re.findall(r"<tr>\n(.*?)</tr>", page, re.S)
+    cells = [[html.unescape(c) for c in re.findall(r"<t[dh]>(.*?)</t[dh]>", r)] for r in rows]
+    from trajcheck.eval.report.summary import RUN_HEADERS
+
+    # The runs table (header and one row per run): no `|` or newline split a cell.
+    assert {len(c) for c in cells[: len(RUNS) + 1]} == {len(RUN_HEADERS)}
+    assert [c[1] for c in cells if c[0] == flat] == ["mass-0", "mass-1"]
+    assert f"{flat}: 2/2 anomalous" in html.unescape(page)
+    codes = [html.unescape(c) for c in re.findall(r"<code>(.*?)</code>", page)]
+    assert str(scores_dir) in codes
+    assert page.count("<img ") == 1
+    assert f"<p>Run mass-0 ({html.escape(flat, quote=False)})</p>" in page
+    # report.html escapes the same text as HTML; the path keeps its backtick.
+    from trajcheck.eval.report.pages import html_page
+
+    doc = html_page(summary, [])
+    assert "<script>alert" not in doc
+    assert f"<code>{html.escape(str(scores_dir))}</code>" in doc
+
+
+def test_terminal_table_shows_a_name_like_rich_markup_as_text(
+    truth: tuple[dict[str, RunTruth], dict[str, str]], scores_dir: Path
+) -> None:
+    truths, scenarios = truth
+    odd = {r: "[/] [bold]x[/bold]" if s == "mass_x3" else s for r, s in scenarios.items()}
+    summary = summarize(read_scores(scores_dir), truths, odd, n_boot=20)
+    console = Console(record=True, width=200)
+    print_summary(summary, console)
+    assert "[/] [bold]x[/bold]" in console.export_text()
