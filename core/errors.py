@@ -2,7 +2,13 @@
 
 from __future__ import annotations
 
-__all__ = ["CoreError", "KinematicsError", "ParquetChecksumError", "TomlFileError"]
+__all__ = [
+    "CoreError",
+    "KinematicsError",
+    "ParquetChecksumError",
+    "ParquetReadError",
+    "TomlFileError",
+]
 
 
 class CoreError(Exception):
@@ -13,7 +19,11 @@ class KinematicsError(CoreError, ValueError):
     """Bad input to the kinematics (array shapes, an unreadable robot description)."""
 
 
-class ParquetChecksumError(CoreError, OSError):
+class ParquetReadError(CoreError, OSError):
+    """A Parquet file cannot be read: damaged structure (page headers, footer) or not Parquet."""
+
+
+class ParquetChecksumError(ParquetReadError):
     """A Parquet file's page checksums do not match its bytes (damaged after it was written)."""
 
 

@@ -8,8 +8,9 @@ Pages without a CRC (files other tools wrote) read as before; `has_page_checksum
 apart, so ingest can say in a run's notes that its source could not be checked.
 
 `write_table` and `read_table` are pyarrow's functions with these options; `ParquetFile` opens
-one file for streaming with verification on. Errors: `ParquetChecksumError` (a `CoreError` and
-an `OSError`) naming the damaged file, even where a folder of files was read.
+one file for streaming with verification on. Errors name the damaged file, even where a folder
+of files was read: `ParquetChecksumError` for a page failing its CRC, `ParquetReadError` (its
+base, a `CoreError` and an `OSError`) for any other damage (a page header, the footer).
 """
 
 from __future__ import annotations
@@ -22,7 +23,7 @@ from typing import Any
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from trajcheck.core.errors import ParquetChecksumError
+from trajcheck.core.errors import ParquetChecksumError, ParquetReadError
 
 __all__ = [
     "READ_OPTIONS",
@@ -63,30 +64,33 @@ def damaged(path: Path) -> ParquetChecksumError:
 
 
 def _culprit(source: Path) -> Path:
-    """The first file under `source` (a file or a folder of .parquet files) failing its CRCs."""
+    """The first file under `source` (a file or a folder of .parquet files) that fails to read."""
     if source.is_file():
         return source
     for path in sorted(source.rglob("*.parquet")):
         try:
             pq.read_table(path, **READ_OPTIONS)
-        except OSError as err:
-            if is_checksum_error(err):
-                return path
+        except (OSError, pa.ArrowException):
+            return path
     return source
 
 
 def read_table(source: str | Path, **options: Any) -> pa.Table:
     """`pyarrow.parquet.read_table(source, **options)` with every page's CRC checked.
 
-    source: a file or a (Hive-partitioned) folder. Raises ParquetChecksumError naming the
-    damaged file (found by reading the folder's files one by one, only after a failure).
+    source: a file or a (Hive-partitioned) folder. Raises ParquetChecksumError (a CRC
+    mismatch) or ParquetReadError (other damage) naming the file, found by reading the
+    folder's files one by one, only after a failure. A missing `source` is FileNotFoundError.
     """
     try:
         return pq.read_table(source, **READ_OPTIONS, **options)
-    except OSError as err:
-        if not is_checksum_error(err):
-            raise
-        raise damaged(_culprit(Path(source))) from err
+    except FileNotFoundError:
+        raise
+    except (OSError, pa.ArrowException) as err:
+        path = _culprit(Path(source))
+        if is_checksum_error(err):
+            raise damaged(path) from err
+        raise ParquetReadError(f"{path}: not a readable Parquet file ({err})") from err
 
 
 class ParquetFile(pq.ParquetFile):

@@ -10,7 +10,7 @@ import pyarrow.parquet as pq
 import pytest
 
 from trajcheck.core import parquet
-from trajcheck.core.errors import CoreError, ParquetChecksumError
+from trajcheck.core.errors import CoreError, ParquetChecksumError, ParquetReadError
 
 
 def _table(n: int = 20_000) -> pa.Table:
@@ -58,3 +58,20 @@ def test_same_table_same_bytes(tmp_path: Path) -> None:
     parquet.write_table(_table(), a)
     parquet.write_table(_table(), b)
     assert a.read_bytes() == b.read_bytes()
+
+
+def test_other_damage_is_a_read_error_naming_the_file(tmp_path: Path) -> None:
+    folder = tmp_path / "samples"
+    folder.mkdir()
+    parquet.write_table(_table(), folder / "a.parquet")
+    bad = folder / "b.parquet"
+    parquet.write_table(_table(), bad)
+    raw = bytearray(bad.read_bytes())
+    start = pq.read_metadata(bad).row_group(0).column(1).data_page_offset
+    raw[start : start + 4] = b"\xff\xff\xff\xff"  # a page header: the CRC does not cover it
+    bad.write_bytes(raw)
+    for source in (bad, folder):
+        with pytest.raises(ParquetReadError, match=f"^{bad}: not a readable Parquet file"):
+            parquet.read_table(source)
+    with pytest.raises(FileNotFoundError):
+        parquet.read_table(tmp_path / "none.parquet")
