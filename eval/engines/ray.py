@@ -7,8 +7,9 @@ The pipeline is `ray.data.read_parquet(LAKE/samples)` (the selected, committed r
 `groupby("run_id").map_groups(ScoreRuns)`: the shuffle brings every run's samples together,
 because the per-run statistic needs the whole run. `ScoreRuns` is a callable class, so each
 actor loads the model once, on its first call (from bytes sent by the driver: workers need no
-copy of the model file), and then calls the engine-neutral core `scoring.score_frame` on one
-run at a time; Ray adds no scoring logic. The actor writes the run's
+copy of the model file), checks the page checksums of the run's part files (Ray Data's reader
+does not), and then calls the engine-neutral core `scoring.score_frame` on one run at a time;
+Ray adds no scoring logic. The actor writes the run's
 SCORES/samples/<run_id>.parquet itself (the local engine's writer) and returns only the run's
 row; the driver merges the rows into SCORES/runs.parquet every `batch_runs` runs. Selection,
 the compatibility checks and the skipping of runs already scored by the same model are the
@@ -39,6 +40,8 @@ from typing import Any
 import pandas as pd
 import pyarrow as pa
 
+from trajcheck.core import parquet
+from trajcheck.core.errors import CoreError
 from trajcheck.eval.detect.estimator import Detector
 from trajcheck.eval.detect.model_file import to_bytes
 from trajcheck.eval.detect.scoring import score_frame
@@ -283,11 +286,20 @@ class ScoreRuns:
         # the shuffle keeps each file's row order, so sorting by (t, file) gives the same rows
         # in the same order even where samples share a stamp.
         group = group.sort_values(["t", "path"], kind="stable", ignore_index=True)
+        self._verify(group["path"].unique())
         samples, runs = score_frame(self.detector, group.drop(columns="path"))
         for rid in runs["run_id"]:
             part = samples[samples["run_id"] == rid] if len(runs) > 1 else samples
             write_samples(self.out, rid, part)
         return _runs_table(runs)
+
+    def _verify(self, paths: Any) -> None:
+        """Read the run's part files with their page checksums checked (`core.parquet`): Ray
+        Data's own Parquet reader leaves them unchecked. Raises ParquetChecksumError naming
+        the file. paths: the part files Ray read, from its `path` column."""
+        columns = ["t", *self.detector.channels_]
+        for path in paths:
+            parquet.read_table(str(path), columns=columns)
 
 
 # -- scoring ---------------------------------------------------------------------------------
@@ -380,7 +392,7 @@ def _user_error(err: BaseException) -> BaseException:
         seen.add(id(e))
         # Ray re-raises a worker's exception as a class derived from both RayTaskError and the
         # original; the plain original sits in `.cause`.
-        if isinstance(e, EvalError) and "RayTaskError" not in type(e).__name__:
+        if isinstance(e, EvalError | CoreError) and "RayTaskError" not in type(e).__name__:
             return e
         stack.extend([getattr(e, "cause", None), e.__cause__, e.__context__])
     return err
@@ -393,7 +405,7 @@ def _pipeline(
     from ray.data import ActorPoolStrategy, DataContext
     from ray.data.datasource import Partitioning, PathPartitionFilter
 
-    base = str(lake.samples_path)
+    base = str(lake.samples_path.resolve())  # absolute: the actors read the files by path
     # Only the committed runs asked for: a run's samples folder exists a moment before its
     # runs/ marker, so reading LAKE/samples whole could see a run still being ingested. (One
     # root and a filter rather than one path per run: Ray lists many paths in threads that

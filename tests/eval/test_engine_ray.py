@@ -8,22 +8,22 @@ store, and a timeout on every scoring call; it is shut down when the module's te
 from __future__ import annotations
 
 import filecmp
-import json
 import shutil
 import sys
 from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
-import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
+from lake_inputs import write_wide_run
 
 ray = pytest.importorskip(
     "ray", reason="the Ray engine needs the extra: pip install trajcheck[ray]"
 )
 
-from trajcheck.eval.detect.estimator import Detector  # noqa: E402 (after the importorskip)
+from trajcheck.core.errors import ParquetChecksumError  # noqa: E402 (after the importorskip)
+from trajcheck.eval.detect.estimator import Detector  # noqa: E402
 from trajcheck.eval.detect.model_file import to_bytes  # noqa: E402
 from trajcheck.eval.engines import ray as engine_ray  # noqa: E402
 from trajcheck.eval.engines.local import fit_lake, score_lake  # noqa: E402
@@ -39,52 +39,9 @@ from trajcheck.ingest import Lake, ingest_paths  # noqa: E402
 # Ray Data's own deprecation notices (its DataContext copies deprecated fields).
 pytestmark = pytest.mark.filterwarnings("ignore::DeprecationWarning:ray.*")
 
-JOINTS = ("l_leg_kny", "r_leg_kny")
 OBJECT_STORE = 200 * 2**20  # bytes
 TIMEOUT_S = 180.0  # each scoring call; a hung pipeline fails the test instead of the suite
 N_NORMAL = 6  # the detector's minimum for leave-one-run-out with 3 channels per joint
-
-
-def _wide_file(
-    path: Path, rng: np.random.Generator, *, scenario: str, knee: float = 0.0, extra: bool = False
-) -> None:
-    """A 2 s, 100 Hz simulator-layout run of two knees with its truth JSON.
-
-    knee: N m added to the left knee's torque after 1.2 s (a fault). extra: the run also logs a
-    neck joint the model does not know (the lake then holds runs of different columns).
-    """
-    n = 200
-    t = np.sort(np.arange(n) / 100.0 + rng.normal(0, 2e-4, n))
-    t -= t[0]
-    b = t + rng.uniform(0, 0.1)
-    t_ns = (1_700_000_000_000_000_000 + np.round(t * 1e9)).astype(np.int64)
-    cols: dict[str, np.ndarray] = {"t_ns": t_ns, "t": t_ns * 1e-9}
-    walk = np.clip(b - 0.5, 0.0, 1.0)
-    for j, name in enumerate(JOINTS):
-        phase = 2 * np.pi * b + np.pi * j
-        cols[f"{name}.position"] = 0.5 + 0.4 * walk * np.sin(phase) + rng.normal(0, 2e-3, n)
-        cols[f"{name}.velocity"] = 0.8 * np.pi * walk * np.cos(phase) + rng.normal(0, 2e-2, n)
-        tau = 30 * walk * np.cos(phase) + (knee * (b > 1.2) if j == 0 else 0.0)
-        cols[f"{name}.effort"] = tau + rng.normal(0, 0.5, n)
-    if extra:
-        for field in ("position", "velocity", "effort"):
-            cols[f"neck_ry.{field}"] = rng.normal(0, 1e-3, n)
-    truth = {
-        "schema": "trajcheck.truth/1",
-        "robot": "toy",
-        "behavior": "walk",
-        "scenario": scenario,
-        "seed": 0,
-        "steps": 2,
-        "faults": [],
-        "sim_start_ns": int(t_ns[0]),
-        "fault_onset_ns": None,
-        "fall_start_ns": None,
-        "anomalous_intervals_ns": [],
-        "recording": {},
-    }
-    table = pa.table(cols).replace_schema_metadata({b"trajcheck.truth": json.dumps(truth)})
-    pq.write_table(table, path)
 
 
 @pytest.fixture(scope="module")
@@ -93,9 +50,9 @@ def lake(tmp_path_factory: pytest.TempPathFactory) -> Lake:
     rng = np.random.default_rng(20131221)
     src = tmp_path_factory.mktemp("src")
     for i in range(N_NORMAL):
-        _wide_file(src / f"normal{i}.parquet", rng, scenario="normal")
-    _wide_file(src / "knee.parquet", rng, scenario="knee", knee=8.0)
-    _wide_file(src / "neck.parquet", rng, scenario="neck", extra=True)
+        write_wide_run(src / f"normal{i}.parquet", rng, scenario="normal")
+    write_wide_run(src / "knee.parquet", rng, scenario="knee", knee=8.0)
+    write_wide_run(src / "neck.parquet", rng, scenario="neck", extra=True)
     path = tmp_path_factory.mktemp("lake") / "lake"
     # Small pieces: a run spans several files, which Ray reads as separate blocks.
     ingest_paths([src], path, strict=True, com=False, rows_per_piece=64)
@@ -261,3 +218,17 @@ def test_past_the_timeout_it_raises_and_keeps_what_was_committed(
     # row is committed: runs.parquet is the one from before.
     assert filecmp.cmp(knee, both["root"] / "local" / "samples" / knee.name, shallow=False)
     assert filecmp.cmp(out / "runs.parquet", both["root"] / "local" / "runs.parquet", False)
+
+
+def test_a_damaged_lake_file_is_named_by_the_ray_engine(
+    lake: Lake, detector: Detector, local_ray: None, tmp_path: Path, flip_data_page
+) -> None:
+    copy = tmp_path / "lake"
+    shutil.copytree(lake.path, copy)
+    knee = _run_id(lake, "knee")
+    part = sorted((copy / "samples" / f"run_id={knee}").glob("part-*.parquet"))[1]
+    flip_data_page(part, column=pq.read_schema(part).names.index("l_leg_kny.effort"))
+    with pytest.raises(ParquetChecksumError, match=f"^{part}: Parquet page checksum mismatch"):
+        engine_ray.score_lake_ray(
+            detector, copy, tmp_path / "scores", where={"scenario": "knee"}, timeout_s=TIMEOUT_S
+        )
