@@ -61,3 +61,28 @@ def test_lake_files_carry_checksums_and_damage_is_named(tmp_path: Path, flip_dat
     with pytest.raises(ParquetChecksumError) as err:
         lake.read_run(run_id)
     assert str(err.value).startswith(f"{part}: Parquet page checksum mismatch")
+
+
+def test_foreign_long_file_without_checksums_notes_each_run(tmp_path: Path) -> None:
+    import numpy as np
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    n = 100
+    t = np.tile(np.arange(n) * 0.01, 2)
+    table = pa.table(
+        {
+            "run": np.repeat(["a", "b"], n),
+            "t": t,
+            "joint": np.full(2 * n, "l_leg_kny"),
+            "position": np.sin(t),
+            "velocity": np.cos(t),
+            "effort": 0.1 * t,
+        }
+    )
+    src = tmp_path / "long.parquet"
+    pq.write_table(table, src)
+    ingest_paths([src], tmp_path / "lake", com=False, strict=True)
+    runs = Lake(tmp_path / "lake").runs()
+    assert len(runs) == 2
+    assert all(NO_CHECKSUM_NOTE in notes for notes in runs["notes"])
