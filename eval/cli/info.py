@@ -37,8 +37,8 @@ def info_lines(summary: Mapping[str, Any], names: Mapping[str, str] | None = Non
         f"training     {_listing(runs)}",
         f"channels     {len(summary['channels'])}: {_listing(summary['channels'])}",
         f"groups       {len(summary['groups'])}: {_listing(summary['groups'])}",
-        f"thresholds   window {th['window']:.4g} (set by the {th['set_by'][0]}), "
-        f"whole run {th['whole_run']:.4g} (set by the {th['set_by'][1]})",
+        f"thresholds   window {th['window']:.4g}, whole run {th['whole_run']:.4g} "
+        "(run statistics are reported as multiples of them)",
         f"rates        false alarms {100 * summary['false_alarm_rate']:g} % of normal runs; "
         f"per-sample tail probability {100 * summary['sample_alpha']:g} % per joint test",
         f"support      model time {lo:.3f} s to {hi:.3f} s; a judgement needs "

@@ -19,6 +19,7 @@ from trajcheck.eval.detect.labels import ANOMALOUS
 from trajcheck.eval.report.figures import Panel, render_panels
 from trajcheck.eval.report.metrics import RunTruth
 from trajcheck.eval.report.scores import Scores
+from trajcheck.eval.report.summary import times_threshold
 
 __all__ = ["FALL_CHANNELS", "DetectorFigures", "FigureSource", "flagged_figures"]
 
@@ -69,11 +70,15 @@ def flagged_figures(
         panels = source.panels(r["run_id"], channels, samples)
         if not panels:
             continue
-        title = f"{r['scenario']} / {r['run_id']}: flagged; top channels"
+        name = r.get("name") or r["run_id"]
+        title = f"{r['scenario']} / {name}: flagged; top channels"
         png = render_panels(panels, title)
+        label = name if name == r["run_id"] else f"{name} ({r['run_id']})"
         caption = (
-            f"Run {r['run_id']} ({r['scenario']}): training runs in blue, model and band "
-            "in black/grey, this run in red, samples flagged by the joint's test marked x."
+            f"Run {label}, {r['scenario']}, statistic "
+            f"{times_threshold(r['statistic'], r['threshold'])} its threshold: training runs in "
+            "blue, model and band in black/grey, this run in red, samples flagged by the "
+            "joint's test marked x."
         )
         out.append((f"{_slug(r['run_id'])}.png", caption, png))
     return out

@@ -21,6 +21,7 @@ from typing import TYPE_CHECKING, Any
 
 from trajcheck.core.jsonio import to_json
 from trajcheck.eval.detect.labels import ANOMALOUS, NORMAL, UNKNOWN
+from trajcheck.eval.report.about import about_lines
 from trajcheck.eval.report.summary import METRIC_HEADERS, RUN_HEADERS, metric_table, run_table
 
 if TYPE_CHECKING:
@@ -47,16 +48,22 @@ def print_summary(summary: Mapping[str, Any], console: Console | None = None) ->
     table = Table(
         title=f"trajcheck report: {summary['n_anomalous']} of {summary['n_runs']} runs anomalous"
     )
-    for h in RUN_HEADERS:
-        table.add_column(h, overflow="fold")
+    rows = run_table(summary)
+    # The terminal is narrow: the run id goes under the run's name, an empty column is left out.
+    keep = [i for i in range(len(RUN_HEADERS) - 1) if i < 3 or any(r[i] for r in rows)]
+    for i in keep:
+        table.add_column(RUN_HEADERS[i], overflow="fold")
     style = {ANOMALOUS: "bold red", NORMAL: "green", UNKNOWN: "yellow"}
     previous = None
-    for row in run_table(summary):
+    for row in rows:
         if previous is not None and row[0] != previous:
             table.add_section()
         previous = row[0]
         cells = [escape(c) for c in row]  # a name like "[/]" is text, not rich markup
-        table.add_row(*cells[:2], f"[{style[row[2]]}]{cells[2]}[/]", *cells[3:])
+        cells[2] = f"[{style[row[2]]}]{cells[2]}[/]"
+        if row[1] != row[-1]:
+            cells[1] += f"\n[dim]{cells[-1]}[/]"
+        table.add_row(*(cells[i] for i in keep))
     console.print(table)
     rows = metric_table(summary)
     if rows:
@@ -76,8 +83,10 @@ def _intro(
     """The opening lines: how many runs are anomalous, what was read, the count per scenario.
 
     code(path) and text(name) format what comes from files for the page (Markdown or HTML).
+    First the tool, the date and the model (`about.about_lines`), where the summary has them.
     """
     lines = [
+        *about_lines(summary, code, text),
         f"{summary['n_anomalous']} of {summary['n_runs']} runs anomalous.",
         f"Scores: {code(str(summary['scores']))}"
         + (f"; lake: {code(str(summary['lake']))}" if summary["lake"] else "")
@@ -94,8 +103,11 @@ def _intro(
 
 
 NOTES = (
-    "Metrics use the runs with ground truth, training runs excluded. Intervals are percentile "
-    "bootstraps over runs (runs resampled with replacement). Per-sample precision, recall and "
+    "Metrics use the runs with ground truth, training runs excluded. Shares of runs or events "
+    "(detection, false alarms, event recall, attribution) are given as k of n with an exact "
+    "(Clopper-Pearson) interval; the other intervals are percentile bootstraps over runs (runs "
+    "resampled with replacement), not shown with fewer than 5 runs. A run statistic is shown as "
+    "a multiple of its threshold: over 1x is anomalous. Per-sample precision, recall and "
     "F1 are unadjusted: every sample counts once against the ground-truth anomalous intervals; "
     "no point adjustment. Samples labelled unknown are left out of them. Time to detection is "
     "the first flagged sample at or after the fault onset, on detected faulty runs. Attribution "

@@ -8,6 +8,7 @@ modules import from here (`read_scores`, `summarize`, `print_summary`, ...) stay
 
 from __future__ import annotations
 
+import datetime as dt
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -15,6 +16,7 @@ from typing import Any
 
 from trajcheck.core.files import write_bytes_atomic, write_text_atomic
 from trajcheck.eval.errors import ReportError
+from trajcheck.eval.report.about import about, model_summary
 from trajcheck.eval.report.detector_figures import DetectorFigures, FigureSource, flagged_figures
 from trajcheck.eval.report.metrics import RunTruth
 from trajcheck.eval.report.pages import html_page, markdown_page, print_summary
@@ -110,12 +112,15 @@ def report_from_paths(
     figures: bool = True,
     n_boot: int = 500,
     seed: int = 0,
+    date: dt.date | str | None = None,
 ) -> Report:
     """`trajcheck report`'s whole job: paths in, report files out.
 
-    lake: the lake holding the runs' ground truth (default: the lake SCORES records; none = no
-    metrics). model: the detector file, to draw the model band and to leave its training runs
-    out of the metrics (default: the model SCORES records, if that file exists).
+    lake: the lake holding the runs' ground truth and source files (default: the lake SCORES
+    records; none = no metrics, runs named by id). model: the detector file, to draw the model
+    band, to leave its training runs out of the metrics and to summarise it at the top
+    (default: the model SCORES records, if that file exists). date: the report's date (default
+    today; tests pin it).
     """
     scores = read_scores(scores_path)
     base = Path(scores_path)
@@ -139,10 +144,20 @@ def report_from_paths(
         exclude = list(detector.run_ids_)
         nominal = nominal_rates(detector)
     summary = summarize(
-        scores, truth, scenarios, exclude=exclude, n_boot=n_boot, seed=seed, **nominal
+        scores,
+        truth,
+        scenarios,
+        exclude=exclude,
+        names=run_names(lake_path),
+        n_boot=n_boot,
+        seed=seed,
+        **nominal,
     )
     summary["lake"] = None if lake_path is None else str(lake_path)
     summary["model"] = None if model_path is None else str(model_path)
+    summary["about"] = about(
+        None if detector is None else model_summary(detector, model_path), date
+    )
     source = (
         DetectorFigures(detector, lake_path)
         if figures and detector is not None and lake_path is not None

@@ -18,6 +18,7 @@ from trajcheck.eval.report.values import finite_or_none, first_finite
 __all__ = [
     "METRIC_HEADERS",
     "METRIC_ROWS",
+    "MIN_BOOTSTRAP_RUNS",
     "REPORT_SCHEMA",
     "RUN_HEADERS",
     "metric_table",
@@ -25,6 +26,7 @@ __all__ = [
     "run_table",
     "summarize",
     "summary_json",
+    "times_threshold",
 ]
 
 REPORT_SCHEMA = "trajcheck.report/1"
@@ -36,6 +38,7 @@ def summarize(
     scenarios: Mapping[str, str] | None = None,
     *,
     exclude: Iterable[str] = (),
+    names: Mapping[str, str] | None = None,
     nominal_run_rate: float | None = None,
     nominal_sample_rate: float | None = None,
     n_boot: int = 500,
@@ -45,12 +48,16 @@ def summarize(
 
     truth / scenarios: from `truth_from_runs_table` (None = no ground truth: the table only);
     exclude: run_ids left out of the metrics (the training runs: calibration is judged on
-    held-out normal runs only). Nominal rates default to the detector's record in SCORES.
+    held-out normal runs only); names: run_id -> the run's source file (`render.run_names`;
+    a run without one is named by its id). Nominal rates default to the detector's record in
+    SCORES.
     """
     truth = dict(truth or {})
     excluded = set(exclude)
     meta = scores.meta
     rows = _run_rows(scores, truth, dict(scenarios or {}), excluded)
+    for row in rows:
+        row["name"] = (names or {}).get(row["run_id"]) or row["run_id"]
     evaluated = {k: v for k, v in truth.items() if k not in excluded}
     metrics = (
         evaluate(
@@ -174,36 +181,65 @@ RUN_HEADERS = [
     "scenario",
     "run",
     "verdict",
-    "statistic / threshold",
+    "x threshold",
     "first anomaly (s)",
     "top channels",
     "truth",
     "reason",
+    "run id",
 ]
-METRIC_HEADERS = ["metric", "value", "bootstrap interval over runs", "n"]
+METRIC_HEADERS = ["metric", "value", "interval", "n"]
+
+#: Fewest runs with truth for a bootstrap interval over runs to be shown (with fewer, the
+#: resampled runs repeat a handful of values and the interval says nothing).
+MIN_BOOTSTRAP_RUNS = 5
 
 
-def _fmt(x: float | None, kind: str) -> str:
+def _fmt(x: float | None, kind: str, n: int | None = None) -> str:
+    """A metric's number as text; n: what it rests on (fewer digits for small counts: a
+    share of 20 runs moves in steps of 5 %, an AUC of 6 runs in steps of about 0.1)."""
     if x is None:
         return "n/a"
+    small = n is not None and n < 100
     if kind == "pct":
-        return f"{100 * x:.1f} %"
+        if small:
+            return f"{100 * x:.0f} %"
+        return f"{100 * x:.2f} %" if 0 < x < 0.01 else f"{100 * x:.1f} %"
     if kind == "sec":
         return f"{x:.3f}"
     if kind == "rate":
         return f"{x:.2f}"
-    return f"{x:.3f}"
+    return f"{x:.2f}" if small else f"{x:.3f}"
 
 
-def _interval(ci: list[float | None], kind: str) -> str:
-    lo, hi = ci
-    return f"[{_fmt(lo, kind)}, {_fmt(hi, kind)}]" if lo is not None else "n/a"
+def _interval(m: Mapping[str, Any], kind: str, level: int, n_runs: int) -> str:
+    """The metric's interval as text: exact where it is a share with counts (`exact_ci`), a
+    bootstrap over runs where there are at least MIN_BOOTSTRAP_RUNS runs, else none."""
+    exact = m.get("exact_ci")
+    if exact is not None and exact[0] is not None:
+        n = m.get("n")
+        return f"{level} % [{_fmt(exact[0], kind, n)}, {_fmt(exact[1], kind, n)}] (exact)"
+    lo, hi = m["ci"]
+    if n_runs < MIN_BOOTSTRAP_RUNS:
+        return f"none ({n_runs} runs)"
+    if lo is None:
+        return "n/a"
+    n = None if kind == "pct" else n_runs  # a share of samples keeps its digits
+    return f"{level} % [{_fmt(lo, kind, n)}, {_fmt(hi, kind, n)}] (bootstrap)"
+
+
+def _value(m: Mapping[str, Any], kind: str, n_runs: int) -> str:
+    """A metric's value: "k of n (share)" for shares with counts, else the number."""
+    if "k" in m and m["n"]:
+        return f"{m['k']} of {m['n']} ({_fmt(m['value'], kind, m['n'])})"
+    return _fmt(m["value"], kind, n_runs if kind != "pct" else m.get("n"))
 
 
 def metric_table(summary: Mapping[str, Any]) -> list[list[str]]:
     """Rows (metric, value, interval, n) of the summary's metrics; empty without truth."""
     metrics = summary.get("metrics") or {}
     level = round(100 * float(metrics.get("level", 0.95)))
+    n_runs = int(metrics.get("n_runs", MIN_BOOTSTRAP_RUNS))
     out = []
     for key, label, kind in METRIC_ROWS:
         m = metrics.get(key)
@@ -214,41 +250,46 @@ def metric_table(summary: Mapping[str, Any]) -> list[list[str]]:
             extra = f" over {m['hours']:.3f} h"
         elif key == "false_alarm_rate":
             extra = f", {m['alarms']} alarm(s)"
-        out.append(
-            [
-                label,
-                _fmt(m["value"], kind),
-                f"{level} % {_interval(m['ci'], kind)}",
-                f"{m['n']}{extra}",
-            ]
-        )
+        interval = _interval(m, kind, level, n_runs)
+        out.append([label, _value(m, kind, n_runs), interval, f"{m['n']}{extra}"])
     cal = metrics.get("calibration")
     if cal:
-        out += [_calibration_row(key, label, cal[key], level) for key, label in CALIBRATION_ROWS]
+        out += [
+            _calibration_row(key, label, cal[key], level, n_runs) for key, label in CALIBRATION_ROWS
+        ]
     return out
 
 
-def _calibration_row(key: str, label: str, m: Mapping[str, Any], level: int) -> list[str]:
+def _calibration_row(
+    key: str, label: str, m: Mapping[str, Any], level: int, n_runs: int
+) -> list[str]:
     """One calibration check as a metric-table row: observed rate against the nominal one."""
-    nominal = "unknown" if m["nominal"] is None else _fmt(m["nominal"], "pct")
+    nominal = "unknown" if m["nominal"] is None else f"{100 * m['nominal']:g} %"
     if key == "sample_exceedance" and m["nominal"] is not None:
         # A sample's label is the max over its joint tests: up to G x alpha overall.
         nominal += " per joint test"
     return [
         label,
-        f"{_fmt(m['value'], 'pct')} (nominal {nominal})",
-        f"{level} % {_interval(m['ci'], 'pct')}",
+        f"{_value(m, 'pct', n_runs)} (nominal {nominal})",
+        _interval(m, "pct", level, n_runs),
         str(m["n"]),
     ]
 
 
+def times_threshold(statistic: float | None, threshold: float | None) -> str:
+    """A run statistic as a multiple of its threshold ("2.35x"; over 1x means anomalous)."""
+    if statistic is None or threshold is None or threshold <= 0:
+        return "n/a"
+    ratio = statistic / threshold
+    return f"{ratio:.2f}x" if ratio < 100 else f"{ratio:.0f}x"
+
+
 def run_table(summary: Mapping[str, Any]) -> list[list[str]]:
-    """Rows (scenario, run, verdict, statistic / threshold, first anomaly, top channels, truth,
-    reason); reason is empty where SCORES gives none (`runs.parquet`'s `reason` column)."""
+    """Rows (scenario, run, verdict, statistic as a multiple of the threshold, first anomaly,
+    top channels, truth, reason, run id); run: the source file (`summarize`'s names); reason
+    is empty where SCORES gives none (`runs.parquet`'s `reason` column)."""
     out = []
     for r in summary["runs"]:
-        stat = "n/a" if r["statistic"] is None else f"{r['statistic']:.3g}"
-        thr = "n/a" if r["threshold"] is None else f"{r['threshold']:.3g}"
         first = "" if r["first_anomaly_s"] is None else f"{r['first_anomaly_s']:.3f}"
         truth = r["truth"] or "?"
         if r["training"]:
@@ -256,13 +297,14 @@ def run_table(summary: Mapping[str, Any]) -> list[list[str]]:
         out.append(
             [
                 r["scenario"],
-                r["run_id"],
+                r.get("name") or r["run_id"],
                 r["verdict"],
-                f"{stat} / {thr}",
+                times_threshold(r["statistic"], r["threshold"]),
                 first,
                 ", ".join(r["top_channels"][:3]),
                 truth,
                 r["reason"] or "",
+                r["run_id"],
             ]
         )
     return out

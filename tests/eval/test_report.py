@@ -224,7 +224,7 @@ def test_terminal_table_lists_every_run_with_its_verdict(
     text = console.export_text()
     for run_id in RUNS:
         assert run_id in text
-    assert "9 / 5" in text  # statistic against threshold
+    assert "1.80x" in text  # statistic 9 as a multiple of its threshold 5
     assert "Detection rate" in text
     assert "False alarms per hour" in text
 

@@ -220,3 +220,72 @@ def test_report_function_raises_the_report_error_itself(tmp_path: Path) -> None:
     with pytest.raises(ReportError, match="none: no such SCORES folder"):
         report(tmp_path / "none", tmp_path / "r")
     assert not (tmp_path / "r").exists()
+
+
+# -- what a reader sees: names, multiples of the threshold, honest small-sample metrics --------
+
+
+def test_runs_are_named_by_their_source_file_with_the_id_beside(lake: Lake, tmp_path: Path) -> None:
+    scores = _scores(tmp_path, lake)
+    result = _report(scores, tmp_path / "r", "--lake", str(lake.path), "--json", "--bootstrap", "0")
+    doc = json.loads(result.stdout)
+    by_id = dict(zip(lake.runs()["run_id"], lake.runs()["source_path"], strict=True))
+    assert {r["run_id"]: r["name"] for r in doc["runs"]} == {
+        rid: Path(src).name for rid, src in by_id.items()
+    }
+    md = (tmp_path / "r" / "report.md").read_text()
+    row = next(line for line in md.splitlines() if "run2.parquet" in line)
+    assert row.startswith("| mass_x3 | run2.parquet | anomalous | 5.00x | 2.000 |")
+    assert row.rstrip(" |").endswith(
+        next(r for r, s in by_id.items() if s.endswith("run2.parquet"))
+    )
+
+
+def test_the_run_statistic_is_shown_as_a_multiple_of_its_threshold() -> None:
+    from trajcheck.eval.report.summary import times_threshold
+
+    assert times_threshold(5.0, 1.0) == "5.00x"
+    assert times_threshold(0.812, 1.0) == "0.81x"
+    assert times_threshold(3.0, 2.0) == "1.50x"
+    assert times_threshold(250.0, 1.0) == "250x"
+    assert times_threshold(None, 1.0) == times_threshold(1.0, None) == "n/a"
+
+
+def test_small_samples_get_counts_and_exact_intervals_not_spurious_digits(
+    lake: Lake, tmp_path: Path
+) -> None:
+    # 3 runs with truth: 2 normal (no alarm), 1 faulty (flagged).
+    from trajcheck.eval.report import metric_table
+
+    scores = _scores(tmp_path, lake)
+    result = _report(scores, tmp_path / "r", "--lake", str(lake.path), "--json", "--bootstrap", "9")
+    rows = {row[0]: row[1:] for row in metric_table(json.loads(result.stdout))}
+    assert rows["False alarms on normal runs (share flagged)"] == [
+        "0 of 2 (0 %)",
+        "95 % [0 %, 84 %] (exact)",
+        "2, 0 alarm(s)",
+    ]
+    assert rows["Detection rate at the operating point (faulty runs flagged)"][:2] == [
+        "1 of 1 (100 %)",
+        "95 % [3 %, 100 %] (exact)",
+    ]
+    assert rows["Run-level ROC AUC (run statistic)"][:2] == ["1.00", "none (3 runs)"]
+    md = (tmp_path / "r" / "report.md").read_text()
+    assert "[0.0 %, 0.0 %]" not in md
+    assert "Clopper-Pearson" in md
+
+
+def test_the_report_says_which_trajcheck_wrote_it_and_when(lake: Lake, tmp_path: Path) -> None:
+    from trajcheck.core.version import tool_version
+    from trajcheck.eval.report import report_from_paths
+
+    scores = _scores(tmp_path, lake)
+    done = report_from_paths(scores, tmp_path / "r", lake=lake.path, n_boot=0, date="2026-01-02")
+    first = f"trajcheck {tool_version()}, report of 2026-01-02."
+    assert done.summary["about"] == {
+        "trajcheck": tool_version(),
+        "date": "2026-01-02",
+        "model": None,
+    }
+    assert done.markdown.read_text().splitlines()[2] == first
+    assert f"<p>{first}</p>" in done.html.read_text()
