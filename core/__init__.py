@@ -3,8 +3,8 @@
 `trajcheck.core.robot` (the Atlas-like parameter table and its URDF) and
 `trajcheck.core.kinematics` (centre of mass by forward kinematics) are read by the simulator
 and by ingest alike, so neither has to import the other; they are imported by module path
-(torch loads only with the kinematics). `files`, `jsonio` and `toml` are the
-single home of the on-disk conventions every writer and reader uses.
+(torch loads only with the kinematics). `files`, `jsonio`, `toml` and `parquet` (page
+checksums) are the single home of the on-disk conventions every writer and reader uses.
 """
 
 from __future__ import annotations
