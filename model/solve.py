@@ -52,12 +52,14 @@ class GcvStats:
 
 @dataclass(frozen=True)
 class Solution:
-    """tau: (M, C), beta: (n, C), rho: (C,), gcv: (C,) score at the chosen rho (NaN if fixed)."""
+    """tau: (M, C), beta: (n, C), rho: (C,), gcv: (C,) score at the chosen rho (NaN if fixed),
+    at_edge: (C,) bool, True where the coarse GCV minimum is the first or last grid point."""
 
     tau: torch.Tensor
     beta: torch.Tensor
     rho: torch.Tensor
     gcv: torch.Tensor
+    at_edge: torch.Tensor
 
 
 def weight_groups(W: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -79,8 +81,8 @@ def _project(
 
 def _gcv_choose(
     lam: torch.Tensor, z: torch.Tensor, n: int, stats: GcvStats
-) -> tuple[torch.Tensor, torch.Tensor]:
-    """Per channel rho minimising GCV: lam (K,), z (K, C) -> (rho (C,), score (C,))."""
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Per channel rho minimising GCV: lam (K,), z (K, C) -> (rho, score, at_edge), (C,) each."""
     lam = torch.clamp(lam, min=0.0)
     top = float(lam.max().clamp(min=1e-300))
     z2 = z * z
@@ -96,6 +98,7 @@ def _gcv_choose(
     grid = (top * 10.0**exps)[:, None].expand(-1, z.shape[1])
     coarse = score(grid)
     best = coarse.argmin(0)
+    at_edge = (best == 0) | (best == _GCV_COARSE - 1)
     step = float(exps[1] - exps[0])
     centre = exps[best]  # (C,)
     offsets = torch.linspace(-step, step, _GCV_FINE, dtype=lam.dtype, device=lam.device)
@@ -103,7 +106,7 @@ def _gcv_choose(
     fine = score(fine_grid)
     idx = fine.argmin(0)
     cols = torch.arange(z.shape[1], device=lam.device)
-    return fine_grid[idx, cols], fine[idx, cols]
+    return fine_grid[idx, cols], fine[idx, cols], at_edge
 
 
 def solve_bordered(
@@ -127,6 +130,7 @@ def solve_bordered(
     beta = torch.zeros((n, C), dtype=dtype, device=device)
     rho_out = torch.empty(C, dtype=dtype, device=device)
     gcv = torch.full((C,), float("nan"), dtype=dtype, device=device)
+    at_edge = torch.zeros(C, dtype=torch.bool, device=device)
     groups, inverse = weight_groups(W)
     S_all = torch.sqrt(groups.T)  # (U, M)
     chunk = max(1, _BATCH_BYTES // (8 * M * M))
@@ -142,8 +146,8 @@ def solve_bordered(
             part = _solve_group(
                 qr[local], tau_h[local], P[local], S, Y[:, cols], sub_rho, sub_stats
             )
-            tau[:, cols], beta[:, cols], rho_out[cols], gcv[cols] = part
-    return Solution(tau=tau, beta=beta, rho=rho_out, gcv=gcv)
+            tau[:, cols], beta[:, cols], rho_out[cols], gcv[cols], at_edge[cols] = part
+    return Solution(tau=tau, beta=beta, rho=rho_out, gcv=gcv, at_edge=at_edge)
 
 
 def _solve_group(
@@ -154,18 +158,20 @@ def _solve_group(
     Y: torch.Tensor,
     rho: torch.Tensor | None,
     stats: GcvStats | None,
-) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
-    """One weight group: Householder QR (qr, tau_h), projected P (M, M), S (M,), Y (M, Cg)."""
+) -> tuple[torch.Tensor, ...]:
+    """One weight group: Householder QR (qr, tau_h), projected P (M, M), S (M,), Y (M, Cg).
+    Returns (tau, beta, rho, gcv, at_edge)."""
     n = qr.shape[1]
     dtype, device = P.dtype, P.device
     rhs = torch.ormqr(qr, tau_h, S[:, None] * Y, left=True, transpose=True)
     b1, b2 = rhs[:n], rhs[n:]
     K22, K12 = P[n:, n:], P[:n, n:]
     gcv = torch.full((Y.shape[1],), float("nan"), dtype=dtype, device=device)
+    at_edge = torch.zeros(Y.shape[1], dtype=torch.bool, device=device)
     if rho is None:
         lam, V = torch.linalg.eigh(K22)
         z = V.T @ b2
-        rho, gcv = _gcv_choose(lam, z, n, stats)
+        rho, gcv, at_edge = _gcv_choose(lam, z, n, stats)
         gamma = V @ (z / (torch.clamp(lam, min=0.0)[:, None] + rho[None, :]))
     else:
         gamma = _solve_fixed(K22, b2, rho)
@@ -173,7 +179,7 @@ def _solve_group(
     beta = torch.linalg.solve_triangular(R, b1 - K12 @ gamma, upper=True)
     sigma = torch.cat([torch.zeros((n, Y.shape[1]), dtype=dtype, device=device), gamma])
     sigma = torch.ormqr(qr, tau_h, sigma, left=True, transpose=False)
-    return S[:, None] * sigma, beta, rho, gcv
+    return S[:, None] * sigma, beta, rho, gcv, at_edge
 
 
 def _solve_fixed(K22: torch.Tensor, b2: torch.Tensor, rho: torch.Tensor) -> torch.Tensor:

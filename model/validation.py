@@ -135,9 +135,8 @@ def check_knots(knots: Any, order: int) -> int | str | None:
     return int(knots)
 
 
-def check_derivative(derivative: Any, order: int, cubic: bool) -> int:
-    """0..3 for the piecewise-cubic form, 0..n-1 for the general form."""
-    top = 3 if cubic else order - 1
+def check_derivative(derivative: Any, order: int, top: int) -> int:
+    """An integer 0..top (the highest derivative the fit defines)."""
     if isinstance(derivative, bool) or not isinstance(derivative, (int, np.integer)):
         raise ModelInputError(f"derivative={derivative!r}, but an integer 0..{top} is expected")
     if not 0 <= derivative <= top:
@@ -145,6 +144,35 @@ def check_derivative(derivative: Any, order: int, cubic: bool) -> int:
             f"derivative={derivative}, but this spline (order {order}) supports 0..{top}"
         )
     return int(derivative)
+
+
+METHODS = ("statespace", "dense")
+
+
+def check_method(method: Any) -> str:
+    """method: "statespace" (the O(M) Kalman smoother) or "dense" (the bordered system)."""
+    if not isinstance(method, str) or method not in METHODS:
+        raise ModelInputError(
+            f"method={method!r}, but one of {', '.join(repr(m) for m in METHODS)} is expected"
+        )
+    return method
+
+
+def check_rho_floor(floor: Any, n_channels: int, method: str) -> np.ndarray | None:
+    """rho_floor: None, or a positive float / one positive value per channel -> (C,)."""
+    if floor is None:
+        return None
+    if method != "statespace":
+        raise ModelInputError(f'rho_floor needs method="statespace", not {method!r}')
+    arr = np.asarray(floor, dtype=np.float64).reshape(-1)
+    if arr.shape[0] == 1:
+        arr = np.repeat(arr, n_channels)
+    if arr.shape[0] != n_channels or not (np.isfinite(arr).all() and (arr > 0).all()):
+        raise ModelInputError(
+            f"rho_floor must be one finite value > 0 or one per channel ({n_channels}), "
+            f"got {np.asarray(floor).tolist()}"
+        )
+    return arr
 
 
 def check_runs(runs: Sequence[Any]) -> int:

@@ -84,7 +84,7 @@ def test_wrong_version_is_refused(fitted: SmoothingSpline, tmp_path: Path) -> No
     path = fitted.save(tmp_path / "model.safetensors")
     _rewrite_header(path, version=99)
     with pytest.raises(
-        ModelVersionError, match="format version 99, but this trajcheck reads version 1"
+        ModelVersionError, match="format version 99, but this trajcheck reads versions 1, 2"
     ):
         SmoothingSpline.load(path)
 
@@ -121,10 +121,10 @@ def _contents(path: Path) -> tuple[dict, dict]:
 def test_inconsistent_contents_are_refused(fitted: SmoothingSpline, tmp_path: Path) -> None:
     path = fitted.save(tmp_path / "model.safetensors")
     tensors, header = _contents(path)
-    _resave(path, {k: v for k, v in tensors.items() if k != "beta"}, header)
-    with pytest.raises(ModelFileError, match=r"lacks tensors \['beta'\]"):
+    _resave(path, {k: v for k, v in tensors.items() if k != "costates"}, header)
+    with pytest.raises(ModelFileError, match=r"lacks tensors \['costates'\]"):
         SmoothingSpline.load(path)
-    _resave(path, {**tensors, "beta": tensors["beta"][:1]}, header)
+    _resave(path, {**tensors, "states": tensors["states"][:, :1].contiguous()}, header)
     with pytest.raises(ModelFileError, match="tensor shapes do not agree"):
         SmoothingSpline.load(path)
     _resave(path, tensors, {**header, "origin": "zero"})

@@ -82,14 +82,17 @@ def test_unfitted_use() -> None:
 def test_bad_derivative_and_query() -> None:
     spl = _fit().fit(T, Y)
     with pytest.raises(ModelInputError, match="derivative=4, but this spline"):
-        spl.predict(T, derivative=4)
+        spl.predict(T, derivative=4)  # order 2: 0..3
     with pytest.raises(ModelInputError, match=r"derivative=1\.5, but an integer"):
         spl.predict(T, derivative=1.5)
     with pytest.raises(ModelInputError, match="t_new has 1 non-finite"):
         spl.predict([np.nan])
     general = _fit(order=3).fit(T, Y)
+    with pytest.raises(ModelInputError, match=r"supports 0..5"):
+        general.predict(T, derivative=6)  # 2n-1 for the state form
+    dense = _fit(order=3, method="dense").fit(T, Y)
     with pytest.raises(ModelInputError, match=r"supports 0..2"):
-        general.predict(T, derivative=3)
+        dense.predict(T, derivative=3)  # n-1 for the kernel form of other orders
 
 
 def test_bad_runs() -> None:

@@ -1,0 +1,257 @@
+"""Compiled inner loops of the state-space smoother (docs/method.md §2.9).
+
+The model of one channel is the state space of §2.1 sampled on the knots s_0 < ... < s_{M-1}:
+
+    x_{k+1} = Phi_k x_k + xi_k,  xi_k ~ N(0, Q_k);   ybar_k = x_k[0] + eps_k,  eps_k ~ N(0, rho/W_k)
+
+with `Phi_k = e^{A h_k}`, `Q_k = W(h_k)` (the controllability Gramian of one step h_k) and x_0
+free. The free x_0 is a regression coefficient (de Jong's augmented, "diffuse" Kalman filter):
+the covariance filter runs with x_0 known (covariance 0), for the data and for each unit initial
+state e_l (the n regressor columns, which need no data); the generalised least-squares estimate
+of x_0 comes from the regressor innovations. That is exact: no large prior variance anywhere.
+
+Every loop runs over knots with the channels (or gain sets) as the innermost, contiguous axis,
+so that the compiler vectorises across channels. Arrays are numpy float64: Phi, Q (M-1, n, n);
+W (M, G) summed weights of the G gain sets (0 = no sample at that knot); rho (G,). A gain set is
+one weight column with one rho; its stored gains are P (M, n, n, G) the predicted covariance at
+each knot, K (M, n, G) the filtering gain `P[:, 0] / F`, Finv (M, G) `1 / F` (0 where W = 0) and
+V (M, n, G) the innovations of the n regressor columns. Data: Y (M, C) weighted-mean values,
+g_of (C,) the gain set of each channel; states and costates (M, n, C).
+
+Without numba the same functions run as plain Python: exact, but far slower.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+try:  # numba is a dependency; without it the loops still run, as Python.
+    from numba import njit
+except ImportError:  # pragma: no cover - only where numba is missing
+
+    def njit(*args, **kwargs):  # type: ignore[no-redef]
+        """Identity decorator standing in for numba.njit."""
+        if args and callable(args[0]):
+            return args[0]
+        return lambda fn: fn
+
+
+@njit(cache=True)
+def _phi_x(Phi, k, X, out, transpose):  # pragma: no cover - compiled
+    """out[i, j, :] = sum_m Phi_k[i, m] X[m, j, :] (Phi_k^T with transpose); X (n, m2, B)."""
+    n, m2, B = X.shape
+    for i in range(n):
+        for j in range(m2):
+            for b in range(B):
+                out[i, j, b] = 0.0
+            for m in range(n):
+                p = Phi[k, m, i] if transpose else Phi[k, i, m]
+                if p != 0.0:
+                    for b in range(B):
+                        out[i, j, b] += p * X[m, j, b]
+
+
+@njit(cache=True)
+def _x_phi(X, Phi, k, out, transpose):  # pragma: no cover - compiled
+    """out[i, j, :] = sum_m X[i, m, :] Phi_k[m, j] (Phi_k^T with transpose); X (n, n, B)."""
+    n, _, B = X.shape
+    for i in range(n):
+        for j in range(n):
+            for b in range(B):
+                out[i, j, b] = 0.0
+            for m in range(n):
+                p = Phi[k, j, m] if transpose else Phi[k, m, j]
+                if p != 0.0:
+                    for b in range(B):
+                        out[i, j, b] += X[i, m, b] * p
+
+
+@njit(cache=True)
+def forward_gains(Phi, Q, W, rho, P_out, K_out, Finv_out, V_out, X_out):  # pragma: no cover
+    """Covariance filter from a known x_0, with the n regressor columns carried along.
+
+    Fills P_out, K_out, Finv_out, V_out (module docstring) and X_out (M, n, n, G), the
+    predicted states of the regressor columns. Returns S (n, n, G), the information
+    `sum_k V_k V_k^T / F_k` about the free initial state.
+    """
+    M, G = W.shape
+    n = Phi.shape[1]
+    P = np.zeros((n, n, G))
+    aX = np.zeros((n, n, G))
+    for i in range(n):
+        aX[i, i, :] = 1.0
+    tmp = np.empty((n, n, G))
+    S = np.zeros((n, n, G))
+    for k in range(M):
+        for g in range(G):
+            w = W[k, g]
+            Finv_out[k, g] = 1.0 / (P[0, 0, g] + rho[g] / w) if w > 0.0 else 0.0
+        P_out[k] = P
+        X_out[k] = aX
+        for i in range(n):
+            for g in range(G):
+                K_out[k, i, g] = P[i, 0, g] * Finv_out[k, g]
+                V_out[k, i, g] = -aX[0, i, g]
+        for i in range(n):
+            for j in range(n):
+                for g in range(G):
+                    S[i, j, g] += V_out[k, i, g] * V_out[k, j, g] * Finv_out[k, g]
+                    aX[i, j, g] += K_out[k, i, g] * V_out[k, j, g]
+                    # P - P e_0 e_0^T P / F, from the stored (predicted) copy
+                    P[i, j, g] -= K_out[k, i, g] * P_out[k, 0, j, g]
+        if k < M - 1:
+            _phi_x(Phi, k, P, tmp, False)
+            _x_phi(tmp, Phi, k, P, True)
+            for i in range(n):
+                for j in range(n):
+                    q = Q[k, i, j]
+                    for g in range(G):
+                        P[i, j, g] += q
+            _phi_x(Phi, k, aX, tmp, False)
+            aX[:] = tmp
+    return S
+
+
+@njit(cache=True)
+def leverages(Phi, K, Finv, V, Sinv, W, rho, diag_out, store):  # pragma: no cover - compiled
+    """Backward pass for the smoother matrix: returns (G,) `sum_k (1 - S_kk)` over observed knots.
+
+    With the free x_0, `1 - S_kk = (rho / W_k) (D_k - e_k^T Sinv e_k)` where `D_k = (V^-1)_kk`
+    (the variance of the smoothing error, recursion N) and e_k the smoothing errors of the
+    regressor columns (recursion rX). Sinv (n, n, G): inverse of `forward_gains`' S. With
+    store, diag_out (M, G) receives S_kk (0 where W = 0).
+    """
+    M, G = W.shape
+    n = Phi.shape[1]
+    N = np.zeros((n, n, G))
+    rX = np.zeros((n, n, G))
+    tmp = np.empty((n, n, G))
+    u = np.empty((n, G))
+    e = np.empty((n, G))
+    out = np.zeros(G)
+    for k in range(M - 1, -1, -1):
+        if k < M - 1:  # N <- Phi^T N Phi, rX <- Phi^T rX (at k = M-1 both are 0)
+            _phi_x(Phi, k, N, tmp, True)
+            _x_phi(tmp, Phi, k, N, False)
+            _phi_x(Phi, k, rX, tmp, True)
+            rX[:] = tmp
+        for i in range(n):
+            for g in range(G):
+                u[i, g] = 0.0
+                e[i, g] = V[k, i, g] * Finv[k, g]
+            for j in range(n):
+                for g in range(G):
+                    u[i, g] += N[i, j, g] * K[k, j, g]
+                    e[i, g] -= K[k, j, g] * rX[j, i, g]
+        for g in range(G):
+            ku = 0.0
+            for i in range(n):
+                ku += K[k, i, g] * u[i, g]
+            q = 0.0
+            for i in range(n):
+                for j in range(n):
+                    q += e[i, g] * Sinv[i, j, g] * e[j, g]
+            if W[k, g] > 0.0:
+                one_minus = rho[g] / W[k, g] * (Finv[k, g] + ku - q)
+                out[g] += one_minus
+                if store:
+                    diag_out[k, g] = 1.0 - one_minus
+            for i in range(n):
+                N[0, i, g] -= u[i, g]
+                N[i, 0, g] -= u[i, g]
+                rX[0, i, g] += e[i, g]
+            N[0, 0, g] += ku + Finv[k, g]
+    return out
+
+
+@njit(cache=True)
+def filter_data(Phi, K, Finv, V, Y, starts, x0, vF_out, A_out):  # pragma: no cover - compiled
+    """Forward pass of the data from the reference initial states x0 (n, 1, C).
+
+    Channels starts[g]..starts[g+1]-1 use gain set g. Fills vF_out (M, C) with the scaled
+    innovations v_k / F_k and A_out (M, n, C) (unless empty) with the predicted states; returns
+    s (n, C) =
+    `sum_k V_k v_k / F_k`, which gives the initial state `x0 - Sinv s`. The data with that
+    initial state then have innovations `v_k + V_k^T beta` and predictions `a_k + X_k beta`
+    (beta = `-Sinv s`): linear in the initial state, so one pass serves both.
+    """
+    M, C = Y.shape
+    n = Phi.shape[1]
+    G = starts.shape[0] - 1
+    a = x0.copy()
+    tmp = np.empty((n, 1, C))
+    s = np.zeros((n, C))
+    v = np.empty(C)
+    keep_a = A_out.shape[0] > 0
+    for k in range(M):
+        if keep_a:
+            for i in range(n):
+                for c in range(C):
+                    A_out[k, i, c] = a[i, 0, c]
+        for g in range(G):
+            fi = Finv[k, g]
+            for c in range(starts[g], starts[g + 1]):
+                v[c] = Y[k, c] - a[0, 0, c]
+                vF_out[k, c] = v[c] * fi
+            for i in range(n):
+                ki, vi = K[k, i, g], V[k, i, g] * fi
+                for c in range(starts[g], starts[g + 1]):
+                    s[i, c] += vi * v[c]
+                    a[i, 0, c] += ki * v[c]
+        if k < M - 1:
+            _phi_x(Phi, k, a, tmp, False)
+            a, tmp = tmp, a
+    return s
+
+
+@njit(cache=True)
+def smooth_data(Phi, gains, W, rho, starts, beta, vF, A, costates):  # pragma: no cover - compiled
+    """Backward pass of the data: returns rss (C,), the weighted residual sum of squares.
+
+    gains: (P, K, Finv, V, X) of `forward_gains`; beta (n, C): the initial state's correction
+    to the reference of `filter_data`, whose vF and A come in. `r_{k-1} = C^T u_k + Phi_k^T
+    r_k` with the smoothing error `u_k = v_k / F_k - K_k^T Phi_k^T r_k`; the residual at knot k
+    is `ybar_k - yhat_k = (rho / W_k) u_k`. Unless costates is empty, A becomes the smoothed
+    states `a_k + P_k r_{k-1}` and costates (M, n, C) receives r_k, the costate of the interval
+    [s_k, s_{k+1}] (0 at the last knot): there the spline's control is
+    `u(t) = B^T e^{A^T (s_{k+1} - t)} r_k`.
+    """
+    P, K, Finv, V, X = gains
+    M, C = vF.shape
+    n = Phi.shape[1]
+    G = starts.shape[0] - 1
+    r = np.zeros((n, 1, C))
+    tmp = np.zeros((n, 1, C))
+    rss = np.zeros(C)
+    u = np.empty(C)
+    store = costates.shape[0] > 0
+    for k in range(M - 1, -1, -1):
+        if store:
+            for i in range(n):
+                for c in range(C):
+                    costates[k, i, c] = r[i, 0, c]
+        if k < M - 1:
+            _phi_x(Phi, k, r, tmp, True)
+            r, tmp = tmp, r
+        for g in range(G):
+            c0, c1 = starts[g], starts[g + 1]
+            fi = Finv[k, g]
+            for c in range(c0, c1):
+                u[c] = vF[k, c]
+            for i in range(n):
+                ki, vi = K[k, i, g], V[k, i, g] * fi
+                for c in range(c0, c1):
+                    u[c] += vi * beta[i, c] - ki * r[i, 0, c]
+            for c in range(c0, c1):
+                r[0, 0, c] += u[c]
+            if W[k, g] > 0.0:
+                scale = rho[g] * rho[g] / W[k, g]
+                for c in range(c0, c1):
+                    rss[c] += scale * u[c] * u[c]
+            if store:
+                for i in range(n):
+                    for j in range(n):
+                        pij, xij = P[k, i, j, g], X[k, i, j, g]
+                        for c in range(c0, c1):
+                            A[k, i, c] += pij * r[j, 0, c] + xij * beta[j, c]
+    return rss

@@ -1,0 +1,411 @@
+"""Exact smoothing spline in O(M): Kalman filter and smoother on the state space (§2.9).
+
+The spline minimising `sum_k W_k (r(s_k) - ybar_k)^2 + rho int u^2` (eq. 10, §2.2) is the
+posterior mean of the state space of §2.1 driven by white noise of unit intensity and observed
+in its first state with noise variance `rho / W_k`, with a free (flat, improper) initial state:
+the negative log posterior is J / 2. So the smoothed states at the knots (the spline's value and
+its first n-1 derivatives) and the costates of the intervals (its control) are the spline
+exactly. `model.kalman` runs the passes; this module discretises the model, groups channels by
+weights and rho, and chooses rho by generalised cross-validation from the exact trace of the
+smoother matrix.
+
+Cost: O(M n^3) per gain set (one weight column with one rho) and O(M n^2) per channel; memory
+O(M n^2) per gain set in a chunk. The loops run on the CPU (numba); tensors on another device
+are copied there and back.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from trajcheck.model import kalman
+from trajcheck.model.gramian import van_loan
+from trajcheck.model.solve import GcvStats
+
+#: Bytes of stored gains (P, K, V, Finv) per chunk of gain sets.
+_GAIN_BYTES = 1 << 27
+#: GCV search: decades below and above the scale `sum_k W_k K(s_k, s_k)`, the coarse step
+#: (decades), and how finely each of the two finer grids divides the one before.
+_GCV_BELOW, _GCV_ABOVE = 16.0, 1.0
+_GCV_COARSE_STEP = 1.0
+_GCV_REFINE = (5, 10)
+
+
+@dataclass(frozen=True)
+class StateSolution:
+    """states, costates: (M, n, C); rho, gcv: (C,) (gcv NaN for a given rho); at_edge: (C,)
+    bool, True where the GCV minimum lies at the end of the search range (or at rho_floor)."""
+
+    states: torch.Tensor
+    costates: torch.Tensor
+    rho: torch.Tensor
+    gcv: torch.Tensor
+    at_edge: torch.Tensor
+
+
+def transitions(
+    A: torch.Tensor | None, n: int, h: torch.Tensor
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Transition `Phi(h) = e^{A h}` and process covariance `Q(h) = int_0^h e^{As} B B^T e^{A^Ts}`.
+
+    Integrators (A None): `Phi_ij = h^(j-i) / (j-i)!` (j >= i) and
+    `Q_ij = h^(2n-1-i-j) / ((2n-1-i-j) (n-1-i)! (n-1-j)!)`; general A by Van Loan.
+    h: (P,) s (any sign for Phi; h >= 0 for Q) -> (Phi (P, n, n), Q (P, n, n)).
+    """
+    if A is not None:
+        W, E = van_loan(A, h.abs())
+        E = torch.where((h < 0)[:, None, None], torch.linalg.inv(E), E)
+        return E, W
+    P = h.shape[0]
+    Phi = torch.zeros((P, n, n), dtype=h.dtype, device=h.device)
+    Q = torch.empty((P, n, n), dtype=h.dtype, device=h.device)
+    for i in range(n):
+        for j in range(n):
+            if j >= i:
+                Phi[:, i, j] = h ** (j - i) / math.factorial(j - i)
+            p = 2 * n - 1 - i - j
+            Q[:, i, j] = h**p / (p * math.factorial(n - 1 - i) * math.factorial(n - 1 - j))
+    return Phi, Q
+
+
+@dataclass
+class _Problem:
+    """One fit on the CPU: Phi, Q (M-1, n, n); groups (M, U) distinct weight columns; group
+    (C,) the column of each channel; Y (M, C); ref (n, 1, C) a reference initial state (the
+    first observed value), which keeps the regression correction small."""
+
+    Phi: np.ndarray
+    Q: np.ndarray
+    groups: np.ndarray
+    group: np.ndarray
+    Y: np.ndarray
+    ref: np.ndarray
+
+    @property
+    def n(self) -> int:
+        return int(self.Phi.shape[1])
+
+
+@dataclass
+class _Gains:
+    """Stored gains of G gain sets (see `model.kalman`): W (M, G), rho (G,), P, K, Finv, V, X
+    as `kalman.forward_gains` fills them, Sinv (n, n, G)."""
+
+    W: np.ndarray
+    rho: np.ndarray
+    P: np.ndarray
+    K: np.ndarray
+    Finv: np.ndarray
+    V: np.ndarray
+    X: np.ndarray
+    Sinv: np.ndarray
+
+
+def weight_groups(W: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Distinct weight columns: W (M, C) -> (columns (M, U), group of each channel (C,)).
+
+    One comparison pass where every channel has the same weights (the usual case), else a sort.
+    """
+    if bool((W[:, :1] == W).all()):
+        return W[:, :1], torch.zeros(W.shape[1], dtype=torch.long, device=W.device)
+    unique, inverse = torch.unique(W.T, dim=0, return_inverse=True)
+    return unique.T, inverse
+
+
+def _problem(knots: torch.Tensor, W: torch.Tensor, Y: torch.Tensor, A: torch.Tensor | None, n: int):
+    Phi, Q = transitions(A, n, knots[1:] - knots[:-1])
+    groups, group = weight_groups(W)
+    Wn = W.cpu().numpy()
+    Yn = np.ascontiguousarray(Y.cpu().numpy())
+    first = np.argmax(Wn > 0, axis=0)
+    ref = np.zeros((n, 1, Yn.shape[1]))
+    ref[0, 0] = Yn[first, np.arange(Yn.shape[1])]
+    return _Problem(
+        Phi=np.ascontiguousarray(Phi.cpu().numpy()),
+        Q=np.ascontiguousarray(Q.cpu().numpy()),
+        groups=np.ascontiguousarray(groups.cpu().numpy()),
+        group=group.cpu().numpy(),
+        Y=Yn,
+        ref=ref,
+    )
+
+
+def _gains(prob: _Problem, cols: np.ndarray, rho: np.ndarray) -> _Gains:
+    """Forward filter of the gain sets (weight column cols[g], rho[g])."""
+    W = np.ascontiguousarray(prob.groups[:, cols])
+    M, G = W.shape
+    n = prob.n
+    P = np.empty((M, n, n, G))
+    K = np.empty((M, n, G))
+    Finv = np.empty((M, G))
+    V = np.empty((M, n, G))
+    X = np.empty((M, n, n, G))
+    rho = np.ascontiguousarray(rho, dtype=np.float64)
+    S = kalman.forward_gains(prob.Phi, prob.Q, W, rho, P, K, Finv, V, X)
+    Sinv = np.linalg.inv(S.transpose(2, 0, 1)).transpose(1, 2, 0).copy()
+    return _Gains(W=W, rho=rho, P=P, K=K, Finv=Finv, V=V, X=X, Sinv=Sinv)
+
+
+def _smooth(
+    prob: _Problem, gains: _Gains, channels: np.ndarray, g_of: np.ndarray, store: bool
+) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
+    """Data passes of `channels` (Cs,) with gain sets g_of (Cs,): (rss (Cs,), states and
+    costates (M, n, Cs), None without store).
+
+    One filter pass from the reference state gives the generalised least-squares initial
+    state; the smoother pass applies it (the passes are linear in the initial state).
+    """
+    order = np.argsort(g_of, kind="stable")
+    chans, g_sorted = channels[order], g_of[order]
+    starts = np.searchsorted(g_sorted, np.arange(gains.W.shape[1] + 1)).astype(np.int64)
+    identity = chans.shape[0] == prob.Y.shape[1] and bool((chans == np.arange(len(chans))).all())
+    Y = prob.Y if identity else np.ascontiguousarray(prob.Y[:, chans])
+    M, C = Y.shape
+    n = prob.n
+    vF = np.empty((M, C))
+    states = np.empty((M if store else 0, n, C))
+    costates = np.empty((M if store else 0, n, C))
+    ref = np.ascontiguousarray(prob.ref[:, :, chans])
+    s = kalman.filter_data(prob.Phi, gains.K, gains.Finv, gains.V, Y, starts, ref, vF, states)
+    beta = -np.einsum("ijc,jc->ic", gains.Sinv[:, :, g_sorted], s)
+    packed = (gains.P, gains.K, gains.Finv, gains.V, gains.X)
+    rss = kalman.smooth_data(
+        prob.Phi, packed, gains.W, gains.rho, starts, beta, vF, states, costates
+    )
+    if not (order == np.arange(C)).all():
+        back = np.argsort(order)
+        rss, states, costates = rss[back], states[:, :, back], costates[:, :, back]
+    return (rss, states, costates) if store else (rss, None, None)
+
+
+def _gcv_score(
+    prob: _Problem,
+    gains: _Gains,
+    g: np.ndarray,
+    rss: np.ndarray,
+    channels: np.ndarray,
+    stats: GcvStats,
+    acc: np.ndarray,
+) -> np.ndarray:
+    """GCV `N RSS / (N - tr)^2` of channels (Cs,) with gain sets g (Cs,); acc (G,) from
+    `kalman.leverages`: `N - tr = (N - observed knots) + acc` (docs/method.md §2.6, §2.9)."""
+    n_raw = stats.n_raw[channels]
+    observed = (gains.W > 0).sum(0)[g]
+    resid_dof = n_raw - observed + acc[g]
+    return n_raw * (rss + stats.rss_within[channels]) / np.maximum(resid_dof, 1e-12) ** 2
+
+
+def _leverage(gains: _Gains, prob: _Problem) -> np.ndarray:
+    """(G,) sum over observed knots of 1 - S_kk."""
+    G = gains.W.shape[1]
+    return kalman.leverages(
+        prob.Phi,
+        gains.K,
+        gains.Finv,
+        gains.V,
+        gains.Sinv,
+        gains.W,
+        gains.rho,
+        np.empty((0, G)),
+        False,
+    )
+
+
+def _chunks(prob: _Problem, count: int) -> list[slice]:
+    """Slices of at most `_GAIN_BYTES` of stored gains each, over `count` gain sets."""
+    M, n = prob.Y.shape[0], prob.n
+    per = max(1, _GAIN_BYTES // (8 * M * (n * n + 2 * n + 1)))
+    return [slice(i, min(i + per, count)) for i in range(0, count, per)]
+
+
+def _solve_fixed(
+    prob: _Problem, rho: np.ndarray, stats: GcvStats | None, channels: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Channels (default all) at their rho (Cs,): (states, costates (M, n, Cs), gcv (Cs,), NaN
+    without stats). Channels with the same weight column and rho share one gain set."""
+    chans_all = np.arange(prob.Y.shape[1]) if channels is None else channels
+    M, C = prob.Y.shape[0], chans_all.shape[0]
+    keys = np.stack([prob.group[chans_all].astype(np.float64), rho], axis=1)
+    sets, g_of = np.unique(keys, axis=0, return_inverse=True)
+    g_of = g_of.reshape(-1)
+    parts = _chunks(prob, sets.shape[0])
+    states = costates = None
+    if len(parts) > 1:
+        states, costates = np.empty((M, prob.n, C)), np.empty((M, prob.n, C))
+    gcv = np.full(C, np.nan)
+    for part in parts:
+        gains = _gains(prob, sets[part, 0].astype(np.int64), sets[part, 1])
+        mine = np.nonzero((g_of >= part.start) & (g_of < part.stop))[0]
+        local = g_of[mine] - part.start
+        rss, st, co = _smooth(prob, gains, chans_all[mine], local, store=True)
+        if states is None:  # one chunk: every channel, in order
+            states, costates = st, co
+        else:
+            states[:, :, mine], costates[:, :, mine] = st, co
+        if stats is not None:
+            acc = _leverage(gains, prob)
+            gcv[mine] = _gcv_score(prob, gains, local, rss, chans_all[mine], stats, acc)
+    return states, costates, gcv
+
+
+def _scores(
+    prob: _Problem,
+    u: int,
+    exps: np.ndarray,
+    need: np.ndarray,
+    channels: np.ndarray,
+    stats: GcvStats,
+) -> np.ndarray:
+    """GCV of `channels` (Cs,) of weight group u at rho = 10**exps (P,), where need (P, Cs)
+    says so (inf elsewhere): (P, Cs). The gains of all P values run as one batch."""
+    out = np.full(need.shape, np.inf)
+    rows = np.nonzero(need.any(1))[0]
+    for part in _chunks(prob, rows.shape[0]):
+        chosen = rows[part]
+        gains = _gains(prob, np.full(chosen.shape[0], u), 10.0 ** exps[chosen])
+        acc = _leverage(gains, prob)
+        for g, p in enumerate(chosen):
+            cols = np.nonzero(need[p])[0]
+            local = np.full(cols.shape[0], g)
+            rss, _, _ = _smooth(prob, gains, channels[cols], local, store=False)
+            out[p, cols] = _gcv_score(prob, gains, local, rss, channels[cols], stats, acc)
+    return out
+
+
+def _search(
+    prob: _Problem, u: int, channels: np.ndarray, stats: GcvStats, lo: float, hi: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """GCV minimum over log10 rho in [lo, hi] for channels (Cs,) of weight group u.
+
+    Three nested grids on one lattice: steps of about 1, 1/5 and 1/50 decade, each within one
+    step of the previous grid around every channel's best point (points are shared between
+    channels, so one gain pass serves all that need it); then the vertex of the parabola
+    through the best point and its neighbours. Returns (vertex exponent, best grid exponent,
+    its score, at_edge), each (Cs,); at_edge where the coarse minimum is the first or last
+    point of the range.
+    """
+    coarse = max(1, math.ceil((hi - lo) / _GCV_COARSE_STEP))
+    per = _GCV_REFINE[0] * _GCV_REFINE[1]
+    lattice = np.linspace(lo, hi, coarse * per + 1)
+    score = np.full((lattice.shape[0], channels.shape[0]), np.inf)
+    index = np.arange(lattice.shape[0])[:, None]
+    spacings = (per, _GCV_REFINE[1], 1)
+    best = np.zeros(channels.shape[0], dtype=np.int64)
+    at_edge = np.zeros(channels.shape[0], dtype=bool)
+    for level, spacing in enumerate(spacings):
+        need = index % spacing == 0
+        if level:
+            need = need & (np.abs(index - best[None, :]) <= spacings[level - 1])
+        need = need & ~np.isfinite(score)
+        found = _scores(prob, u, lattice, need, channels, stats)
+        score = np.where(need, found, score)
+        best = np.argmin(score, axis=0)
+        if not level:
+            at_edge = (best == 0) | (best == lattice.shape[0] - 1)
+    cols = np.arange(channels.shape[0])
+    i0, i2 = np.clip(best - 1, 0, None), np.clip(best + 1, None, lattice.shape[0] - 1)
+    f0, f1, f2 = (np.log(score[i, cols]) for i in (i0, best, i2))
+    curv = f0 - 2.0 * f1 + f2
+    ok = (i0 < best) & (best < i2) & np.isfinite(f0 + f1 + f2) & (curv > 0)
+    shift = np.where(ok, 0.5 * (f0 - f2) / np.where(ok, curv, 1.0), 0.0)
+    step = lattice[1] - lattice[0] if lattice.shape[0] > 1 else 0.0
+    vertex = lattice[best] + step * np.clip(shift, -1.0, 1.0)
+    return vertex, lattice[best], score[best, cols], at_edge
+
+
+def gcv_scale(A: torch.Tensor | None, n: int, s: torch.Tensor, W: torch.Tensor) -> torch.Tensor:
+    """Scale of rho for the GCV search: `sum_k W_k K(s_k, s_k)` per weight column, (U,).
+
+    An upper bound of the largest eigenvalue of the dense path's `S G S` (docs/method.md §2.6),
+    so the search covers its range. s: (M,) knots from the first; W: (M, U).
+    """
+    if A is None:
+        diag = s ** (2 * n - 1) / ((2 * n - 1) * math.factorial(n - 1) ** 2)
+    else:
+        diag = van_loan(A, s)[0][:, 0, 0]
+    return (W * diag[:, None]).sum(0).clamp(min=1e-300)
+
+
+def choose_rho(
+    prob: _Problem, stats: GcvStats, scale: np.ndarray, floor: np.ndarray | None
+) -> tuple[np.ndarray, np.ndarray, tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """rho (C,) minimising GCV per channel, at_edge (C,) bool, and the fit at that rho
+    (states, costates, gcv as `_solve_fixed`).
+
+    The search covers `scale * 10^[-16, 1]` per weight group (from rho_floor up where that is
+    higher); channels of one weight group and one floor share every gain pass. The parabola's
+    vertex is kept where it scores at least as well as the best grid point.
+    """
+    C = prob.Y.shape[1]
+    floor_c = np.zeros(C) if floor is None else floor
+    keys = np.stack([prob.group.astype(np.float64), floor_c], axis=1)
+    searches, which = np.unique(keys, axis=0, return_inverse=True)
+    vertex, grid, grid_score = np.empty(C), np.empty(C), np.empty(C)
+    at_edge = np.zeros(C, dtype=bool)
+    for j, (u, f) in enumerate(searches):
+        chans = np.nonzero(which.reshape(-1) == j)[0]
+        top = math.log10(float(scale[int(u)]))
+        lo = top - _GCV_BELOW if f <= 0 else max(top - _GCV_BELOW, math.log10(f))
+        hi = max(top + _GCV_ABOVE, lo)
+        found = _search(prob, int(u), chans, stats, lo, hi)
+        vertex[chans], grid[chans], grid_score[chans], at_edge[chans] = found
+    rho = 10.0**vertex
+    states, costates, gcv = _solve_fixed(prob, rho, stats)
+    worse = np.nonzero(~(gcv <= grid_score * (1.0 + 1e-12)))[0]
+    if worse.shape[0]:
+        rho[worse] = 10.0 ** grid[worse]
+        st, co, g = _solve_fixed(prob, rho[worse], stats, worse)
+        states[:, :, worse], costates[:, :, worse], gcv[worse] = st, co, g
+    return rho, at_edge, (states, costates, gcv)
+
+
+def solve_statespace(
+    knots: torch.Tensor,
+    W: torch.Tensor,
+    Y: torch.Tensor,
+    rho: torch.Tensor | None,
+    stats: GcvStats | None,
+    n: int,
+    A: torch.Tensor | None,
+    rho_floor: torch.Tensor | None = None,
+) -> StateSolution:
+    """The exact spline on M knots for C channels by the Kalman filter and smoother (§2.9).
+
+    knots: (M,) s, strictly increasing; W: (M, C) summed weights (0 = no sample); Y: (M, C)
+    weighted means; rho: (C,) fixed, or None for GCV per channel (then stats is required);
+    n: order; A: (n, n) companion matrix or None (integrators); rho_floor: None or (C,), the
+    smallest rho GCV may choose. Every tensor is float64 on one device; the result comes back
+    on it.
+    """
+    device = Y.device
+    prob = _problem(knots, W, Y, A, n)
+    np_stats = None
+    if stats is not None:
+        np_stats = GcvStats(
+            stats.n_raw.cpu().numpy().astype(np.float64), stats.rss_within.cpu().numpy()
+        )
+    at_edge = np.zeros(Y.shape[1], dtype=bool)
+    if rho is None:
+        s = knots - knots[0]
+        scale = gcv_scale(A, n, s, torch.as_tensor(prob.groups, device=knots.device))
+        floor = None if rho_floor is None else rho_floor.cpu().numpy()
+        rho_np, at_edge, fit = choose_rho(prob, np_stats, scale.cpu().numpy(), floor)
+    else:
+        rho_np = rho.cpu().numpy().astype(np.float64)
+        fit = _solve_fixed(prob, rho_np, None)
+    states, costates, gcv = fit
+
+    def back(x: np.ndarray) -> torch.Tensor:
+        return torch.as_tensor(x, device=device)
+
+    return StateSolution(
+        states=back(states),
+        costates=back(costates),
+        rho=back(rho_np),
+        gcv=back(gcv),
+        at_edge=back(at_edge),
+    )
