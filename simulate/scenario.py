@@ -33,7 +33,9 @@ from trajcheck.simulate.errors import ScenarioError
 from trajcheck.simulate.gait import GaitParams
 
 __all__ = [
+    "DAMPING_STEP_RATIO",
     "FAULT_KINDS",
+    "JOINT_INERTIA",
     "MAX_NAME_BYTES",
     "RANGES",
     "Fault",
@@ -79,7 +81,7 @@ class Range(NamedTuple):
 RANGES: dict[str, dict[str, Range]] = {
     "value": {
         "link_mass_scale": Range(0.05, 20.0, "scale", "20 times lighter to 20 times heavier"),
-        "joint_damping": Range(0.0, 500.0, "N m s/rad", "at 1 rad/s, above the largest effort"),
+        "joint_damping": Range(0.0, 200.0, "N m s/rad", "and DAMPING_STEP_RATIO: no divergence"),
         "joint_friction": Range(0.0, 400.0, "N m", "the largest effort limit: a locked joint"),
         "encoder_bias": Range(-math.pi, math.pi, "rad", "half a turn either way"),
         "encoder_noise": Range(0.0, 1.0, "rad", "std; beyond, the reading holds no angle"),
@@ -90,7 +92,7 @@ RANGES: dict[str, dict[str, Range]] = {
         "onset_s": Range(0.0, math.inf, "s", "0 to the walk's length"),
         "duration_s": Range(0.001, 5.0, "s", "one physics step (1 ms) to 5 s"),
         "step": Range(1, 50, "swing", "a swing of the walk: 1 to steps"),
-        "height_m": Range(0.005, 0.5, "m", "5 mm to about knee height"),
+        "height_m": Range(0.005, 0.3, "m", "5 mm to 0.3 m: a 0.4 m box touches the robot at once"),
         "length_m": Range(0.005, 1.0, "m", "5 mm to a stride and more"),
         "width_m": Range(0.005, 2.0, "m", "5 mm to far wider than both feet"),
     },
@@ -122,6 +124,26 @@ RANGES: dict[str, dict[str, Range]] = {
         "steps": Range(1, 50, "steps", "1 to 50 steps: 7.5 m at 0.15 m"),
     },
 }
+
+#: Effective inertia (kg m^2) about each joint's axis, the other joints held: the diagonal of
+#: the robot's mass matrix in the rest pose (PyBullet's calculateMassMatrix; a test recomputes it).
+JOINT_INERTIA: dict[str, float] = {
+    "l_leg_hpz": 0.05938, "l_leg_hpx": 3.731, "l_leg_hpy": 3.163, "l_leg_kny": 0.6454,
+    "l_leg_aky": 0.01553, "l_leg_akx": 0.009335,
+    "r_leg_hpz": 0.05938, "r_leg_hpx": 3.731, "r_leg_hpy": 3.163, "r_leg_kny": 0.6454,
+    "r_leg_aky": 0.01553, "r_leg_akx": 0.009335,
+    "back_bkz": 5.228, "back_bky": 4.468, "back_bkx": 7.174, "neck_ry": 0.01275,
+    "l_arm_shy": 1.438, "l_arm_shx": 1.794, "l_arm_ely": 0.03971, "l_arm_elx": 0.3515,
+    "l_arm_wry": 0.003, "l_arm_wrx": 0.02957,
+    "r_arm_shy": 1.438, "r_arm_shx": 1.794, "r_arm_ely": 0.03971, "r_arm_elx": 0.3515,
+    "r_arm_wry": 0.003, "r_arm_wrx": 0.02957,
+}  # fmt: skip
+
+#: PyBullet integrates joint damping explicitly, so at the physics step dt a damping c diverges
+#: once c dt reaches about 0.4-1 times the joint's inertia (measured on 3-step walks: the knee,
+#: 0.645 kg m^2, walks at 200 N m s/rad and diverges at 300; an ankle, 0.0155, diverges at 200,
+#: a wrist, 0.003, walks at 0.9). A damping fault is held to this share: c <= 0.3 I / dt.
+DAMPING_STEP_RATIO = 0.3
 
 #: The longest name (bytes of UTF-8) a scenario may have: names become file names
 #: (`<name>_seed<S>.<ext>`, `<file>.truth.json`), which most file systems cap at 255 bytes.
@@ -326,6 +348,18 @@ def _fault_kind(where: str, table: Any) -> str:
     return kind
 
 
+def _fault_value(where: str, kind: str, value: Any, joint: str | None) -> float:
+    """A fault's value in its kind's range; a damping also within DAMPING_STEP_RATIO of its
+    joint's inertia per physics step (beyond, PyBullet's damping diverges)."""
+    bounds = RANGES["value"][kind]
+    if kind != "joint_damping" or joint is None:
+        return float(_bounded(where, "value", value, bounds, label=kind))
+    dt, inertia = GaitParams().dt, JOINT_INERTIA[joint]
+    high = min(bounds.high, float(f"{DAMPING_STEP_RATIO * inertia / dt:.4g}"))  # as shown
+    unit = f"N m s/rad; {DAMPING_STEP_RATIO:g} x {inertia:g} kg m^2 / {dt:g} s on {joint}"
+    return float(_bounded(where, "value", value, bounds, label=kind, high=high, unit=unit))
+
+
 def _parse_fault(where: str, table: Any, steps: int, length_s: float) -> Fault:
     """One [[faults]] table; steps and length_s (s) of the walk bound `step` and `onset_s`."""
     kind = _fault_kind(where, table)
@@ -336,9 +370,7 @@ def _parse_fault(where: str, table: Any, steps: int, length_s: float) -> Fault:
         if key in need:
             values[key] = _target(where, table, key)
     if "value" in need:
-        values["value"] = float(
-            _bounded(where, "value", table["value"], RANGES["value"][kind], label=kind)
-        )
+        values["value"] = _fault_value(where, kind, table["value"], values.get("joint"))
     values["onset_s"] = float(
         _bounded(where, "onset_s", table.get("onset_s", 0.0), bounds["onset_s"],
                  high=length_s, unit=f"s; the walk lasts {length_s:g} s")

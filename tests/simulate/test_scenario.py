@@ -6,7 +6,7 @@ import re
 
 import pytest
 
-from trajcheck.simulate import ScenarioError, load_scenario, parse_scenario
+from trajcheck.simulate import JOINT_NAMES, ScenarioError, load_scenario, parse_scenario
 
 
 def test_the_four_shipped_scenarios():
@@ -108,7 +108,7 @@ BAD = [
     ),
     (
         'name = "x"\n[[faults]]\nkind = "trip"\nheight_m = 0\n',
-        r"value 0 out of range \[0\.005, 0\.5\] for height_m \(m\)$",
+        r"value 0 out of range \[0\.005, 0\.3\] for height_m \(m\)$",
     ),
     (
         'name = "x"\n[[faults]]\nkind = "push"\nvalue = 10.0\nduration_s = -1\n',
@@ -251,7 +251,11 @@ OUT_OF_RANGE = [
      r"\[recording\]: start_offset_max_s \+ truncate_max_s = 11 s must be below the walk's "
      r"length, 10 s$"),
     (JOINT + 'kind = "joint_damping"\nvalue = 1e4\n',
-     r"value 10000 out of range \[0, 500\] for joint_damping \(N m s/rad\)$"),
+     r"value 10000 out of range \[0, 193\.6\] for joint_damping "
+     r"\(N m s/rad; 0\.3 x 0\.6454 kg m\^2 / 0\.001 s on l_leg_kny\)$"),
+    # A light joint diverges at a smaller damping than the knee (DAMPING_STEP_RATIO).
+    ('name = "x"\n[[faults]]\njoint = "l_leg_aky"\nkind = "joint_damping"\nvalue = 20.0\n',
+     r"value 20 out of range \[0, 4\.659\] for joint_damping \(N m s/rad; 0\.3 x 0\.01553 "),
     (JOINT + 'kind = "encoder_bias"\nvalue = -4.0\n',
      r"value -4 out of range \[-3\.14159, 3\.14159\] for encoder_bias \(rad\)$"),
     (JOINT + 'kind = "encoder_noise"\nvalue = 2.0\n',
@@ -311,7 +315,8 @@ def _edges():
     """(table text, field) at both ends of every range, on a walk of 17.8 s at 1 kHz."""
     from trajcheck.simulate.scenario import FAULT_KINDS, RANGES
 
-    targets = {"joint": 'joint = "l_leg_kny"\n', "link": 'link = "l_lleg"\n'}
+    # The hip pitch: its inertia allows the whole damping range (JOINT_INERTIA).
+    targets = {"joint": 'joint = "l_leg_hpy"\n', "link": 'link = "l_lleg"\n'}
     for kind, r in RANGES["value"].items():
         need = FAULT_KINDS[kind][0]
         extra = "".join(targets[k] for k in need if k in targets)
@@ -355,3 +360,46 @@ def test_the_largest_clock_values_record_without_overflow(make_synthetic):
     assert np.all(np.diff(rec.stamp_ns) > 0)
     assert rec.stamp_ns[0] >= 4_102_444_800_000_000_000
     assert rec.stamp_ns[-1] < 4_102_444_800_000_000_000 + 1_003 * 10**9  # offset <= 1000 s
+
+
+def test_joint_inertia_is_the_robots_mass_matrix_diagonal():
+    """JOINT_INERTIA (which bounds a damping fault) matches PyBullet's mass matrix at rest."""
+    import numpy as np
+    import pybullet
+
+    from trajcheck.simulate.gait import REST_POSE
+    from trajcheck.simulate.scenario import JOINT_INERTIA
+    from trajcheck.simulate.world import World
+
+    world = World(0.88)
+    try:
+        c = world.client
+        movable = [
+            i
+            for i in range(c.getNumJoints(world.robot))
+            if c.getJointInfo(world.robot, i)[2] != pybullet.JOINT_FIXED
+        ]
+        q = [0.0] * len(movable)
+        for name, value in REST_POSE.items():
+            q[movable.index(world.joint_index[JOINT_NAMES.index(name)])] = value
+        diagonal = np.diag(np.array(c.calculateMassMatrix(world.robot, q)))
+    finally:
+        world.close()
+    got = [diagonal[movable.index(world.joint_index[k])] for k in range(len(JOINT_NAMES))]
+    np.testing.assert_allclose(got, [JOINT_INERTIA[n] for n in JOINT_NAMES], rtol=1e-3)
+
+
+@pytest.mark.slow
+def test_the_largest_damping_allowed_on_the_lightest_joint_still_walks(make_reduced):
+    """The wrist (0.003 kg m^2) at its bound, 0.9 N m s/rad: no divergence, no fall (at 3 N m
+    s/rad its velocity reached 81 rad/s; at 200 an ankle diverges within 23 ms)."""
+    import numpy as np
+
+    from trajcheck.simulate import simulate_run
+
+    sc = make_reduced(
+        "normal", '[[faults]]\nkind = "joint_damping"\njoint = "l_arm_wry"\nvalue = 0.9\n'
+    )
+    run = simulate_run(sc, 1)
+    assert run.truth["fall_start_s"] is None
+    assert np.abs(run.qd).max() < 50.0  # rad/s; a normal walk peaks near 36
