@@ -15,7 +15,7 @@ Every field is checked before anything runs; an error names the file, the table,
 what was expected. The name becomes part of file names, so it must be a plain file name
 (`check_file_name`); every number must lie in its physical range (`RANGES`, one table: fault
 values, fault fields, [recording], [gait], steps), e.g.
-"my.toml: faults[0]: value 1e+300 out of range [0.05, 20] for link_mass_scale (scale)".
+"my.toml: faults[0]: value 1e+300 out of range [0.3, 20] for link_mass_scale (scale)".
 `load_scenario("normal")` reads `datasets/scenarios/normal.toml`.
 """
 
@@ -80,7 +80,7 @@ class Range(NamedTuple):
 #: joint effort limits 5-400 N m.
 RANGES: dict[str, dict[str, Range]] = {
     "value": {
-        "link_mass_scale": Range(0.05, 20.0, "scale", "20 times lighter to 20 times heavier"),
+        "link_mass_scale": Range(0.3, 20.0, "scale", "a foot at 0.1 diverges (0.2: 78 rad/s)"),
         "joint_damping": Range(0.0, 200.0, "N m s/rad", "and DAMPING_STEP_RATIO: no divergence"),
         "joint_friction": Range(0.0, 400.0, "N m", "the largest effort limit: a locked joint"),
         "encoder_bias": Range(-math.pi, math.pi, "rad", "half a turn either way"),

@@ -196,7 +196,7 @@ def test_a_dose_level_out_of_range_is_caught_before_anything_runs(tmp_path: Path
     )
     with pytest.raises(
         ScenarioError,
-        match=r"faults\[0\]: value 1e\+300 out of range \[0\.05, 20\] for link_mass_scale",
+        match=r"faults\[0\]: value 1e\+300 out of range \[0\.3, 20\] for link_mass_scale",
     ):
         plan_dose_runs(parse_recipe(text, "r.toml"), tmp_path)
     assert list(tmp_path.iterdir()) == []

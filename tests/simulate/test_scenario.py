@@ -80,7 +80,7 @@ BAD = [
     ),
     (
         'name = "x"\n[[faults]]\nkind = "link_mass_scale"\nlink = "l_lleg"\nvalue = -3.0\n',
-        r"faults\[0\]: value -3 out of range \[0\.05, 20\] for link_mass_scale \(scale\)$",
+        r"faults\[0\]: value -3 out of range \[0\.3, 20\] for link_mass_scale \(scale\)$",
     ),
     (
         'name = "x"\n[[faults]]\nkind = "joint_friction"\njoint = "l_leg_kny"\nvalue = -1\n',
@@ -231,7 +231,7 @@ GAIT = 'name = "x"\n[gait]\n'
 OUT_OF_RANGE = [
     # The cases: each used to run (or crash after the whole simulation).
     (MASS + "value = 1e300\n",
-     r"faults\[0\]: value 1e\+300 out of range \[0\.05, 20\] for link_mass_scale \(scale\)$"),
+     r"faults\[0\]: value 1e\+300 out of range \[0\.3, 20\] for link_mass_scale \(scale\)$"),
     (REC + "jitter_s = 1e300\n",
      r"\[recording\]: value 1e\+300 out of range \[0, 0\.1\] for jitter_s \(s\)$"),
     (MASS + "value = 2.0\nonset_s = 1e300\n",
