@@ -27,7 +27,7 @@ def info_lines(summary: Mapping[str, Any], names: Mapping[str, str] | None = Non
     names = names or {}
     th = summary["thresholds"]
     sel = " ".join(f"{k}={v}" for k, v in summary["where"].items()) or "all runs"
-    runs = [names.get(r, r) for r in summary["run_ids"]]
+    runs = sorted(names.get(r, r) for r in summary["run_ids"])
     lo, hi = summary["support_s"]
     return [
         f"model        {summary['path']}",

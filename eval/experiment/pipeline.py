@@ -442,11 +442,17 @@ def _report(
         truth_from_lake,
         write_report,
     )
+    from trajcheck.eval.report.about import about, model_summary
+    from trajcheck.eval.report.render import run_names
 
     truth, _ = truth_from_lake(lakes["test"])
     scores = read_scores(scores_path)
-    summary = summarize(scores, truth, groups, n_boot=n_boot, **nominal_rates(detector))
+    names = run_names(lakes["test"])
+    summary = summarize(
+        scores, truth, groups, names=names, n_boot=n_boot, **nominal_rates(detector)
+    )
     summary["lake"], summary["model"] = str(lakes["test"]), str(model_path)
+    summary["about"] = about(model_summary(detector, model_path))
     source = DetectorFigures(detector, lakes["test"], train_lake=lakes["train"])
     drawn = flagged_figures(summary, scores, truth, source) if figures else []
     return summary, write_report(summary, out, drawn).html

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
+from trajcheck.eval.detect.calibration import clopper_pearson
 from trajcheck.eval.detect.labels import ANOMALOUS, UNKNOWN
 from trajcheck.eval.report.values import finite_or_none
 
@@ -287,7 +288,8 @@ def evaluate(
     level: float = 0.95,
     seed: int = 0,
 ) -> dict[str, object]:
-    """The report's metrics, each as {"value", "ci": [low, high], "n"} with a bootstrap over runs.
+    """The report's metrics, each as {"value", "ci": [low, high], "n"} with a bootstrap over runs;
+    shares of runs or events also carry `k` (of `n`) and an exact interval `exact_ci`.
 
     runs: one row per run (run_id, verdict, statistic, ...); samples: run_id, t (s), score,
     label; truth: RunTruth per run_id (runs without truth are left out). Verdict or label
@@ -301,6 +303,7 @@ def evaluate(
     return {
         "level": level,
         "n_boot": n_boot,
+        "n_runs": ev.n_runs,
         **_run_metrics(ev),
         **_sample_metrics(ev),
         **_event_metrics(ev),
@@ -384,6 +387,14 @@ class _Evaluation:
         """`stat` (run multiplicities -> value) with its bootstrap interval, as a metric dict."""
         return _metric(*_boot3(stat, self.n_runs, self.boot), n=n, **extra)
 
+    def share(self, hits: np.ndarray, of: np.ndarray, **extra: object) -> dict[str, object]:
+        """A share of runs (or events): sum(hits) of sum(of), (R,) counts per run, with its
+        bootstrap interval and its exact (Clopper-Pearson) interval `exact_ci`, which stays
+        honest with few runs; `k` and `n` are the counts."""
+        k, n = round(float(hits.sum())), round(float(of.sum()))
+        lo, hi = clopper_pearson(k, n, float(self.boot["level"])) if n else (None, None)
+        return self.metric(_ratio(hits, of), n=n, k=k, exact_ci=[lo, hi], **extra)
+
     def per_run(self, weights: np.ndarray) -> np.ndarray:
         """(R,) sums of the per-sample `weights` (N,) over each run's samples."""
         return np.bincount(self.run, weights=weights, minlength=self.n_runs)
@@ -405,13 +416,11 @@ def _run_metrics(ev: _Evaluation) -> dict[str, object]:
     )
     return {
         "run_roc_auc": ev.metric(run_auc, n=int(ok.sum())),
-        "detection_rate": ev.metric(
-            _ratio(ev.flagged & ev.is_anom, ev.is_anom.astype(float)), n=int(ev.is_anom.sum())
+        "detection_rate": ev.share(
+            (ev.flagged & ev.is_anom).astype(float), ev.is_anom.astype(float)
         ),
-        "false_alarm_rate": ev.metric(
-            _ratio(false_alarm, normal.astype(float)),
-            n=int(normal.sum()),
-            alarms=int(false_alarm.sum()),
+        "false_alarm_rate": ev.share(
+            false_alarm.astype(float), normal.astype(float), alarms=int(false_alarm.sum())
         ),
         "false_alarms_per_hour": ev.metric(
             _ratio(false_alarm, np.where(normal, duration / 3600.0, 0.0)),
@@ -467,7 +476,7 @@ def _event_metrics(ev: _Evaluation) -> dict[str, object]:
             hits = t[pred & (t >= onset)]
             if hits.size:
                 ttd[i] = hits.min() - onset
-    out = {"event_recall": ev.metric(_ratio(detected, events), n=int(events.sum()))}
+    out = {"event_recall": ev.share(detected, events)}
     for q, name in ((0.5, "time_to_detection_median_s"), (0.9, "time_to_detection_p90_s")):
         out[name] = ev.metric(_weighted_quantile(ttd, q), n=int(np.isfinite(ttd).sum()))
     return out
@@ -484,9 +493,7 @@ def _attribution_metrics(ev: _Evaluation) -> dict[str, object]:
                 ranking = [str(c) for c in (top if top is not None else [])]
                 hit[i] = max(top_k_accuracy([ranking], [j], k) for j in tr.fault_joints)
         has = np.isfinite(hit)
-        out[f"top{k}_attribution"] = ev.metric(
-            _ratio(np.nan_to_num(hit), has.astype(float)), n=int(has.sum())
-        )
+        out[f"top{k}_attribution"] = ev.share(np.nan_to_num(hit), has.astype(float))
     return out
 
 
@@ -503,10 +510,8 @@ def _calibration_metrics(
             n=int(known_n[normal].sum()),
             nominal=nominal_sample_rate,
         ),
-        "run_false_alarm": ev.metric(
-            _ratio(ev.flagged & normal, normal.astype(float)),
-            n=int(normal.sum()),
-            nominal=nominal_run_rate,
+        "run_false_alarm": ev.share(
+            (ev.flagged & normal).astype(float), normal.astype(float), nominal=nominal_run_rate
         ),
     }
 

@@ -88,7 +88,7 @@ bootstrap = 20
 """
 
 
-def _work(tmp_path: Path, job: str = JOB) -> Path:
+def work_folder(tmp_path: Path, job: str = JOB) -> Path:
     """A work folder with the job file and 7 normal toy logs."""
     for k in range(7):
         toy_log(tmp_path / "logs" / "normal" / f"walk{k}.parquet", seed=k)
@@ -170,7 +170,7 @@ def test_the_shipped_sample_job_parses_with_every_stage(tmp_path: Path) -> None:
 
 
 def test_nights_do_only_the_new_work_and_fail_on_an_anomalous_run(tmp_path: Path) -> None:
-    work = _work(tmp_path)
+    work = work_folder(tmp_path)
     job = load_job(work / "job.toml", work=work)
 
     first = run_job(job)
@@ -210,7 +210,7 @@ def test_nights_do_only_the_new_work_and_fail_on_an_anomalous_run(tmp_path: Path
 
 
 def test_a_new_training_run_refits_and_rescores(tmp_path: Path) -> None:
-    work = _work(tmp_path)
+    work = work_folder(tmp_path)
     job = load_job(work / "job.toml", work=work)
     run_job(job)
     toy_log(work / "logs" / "normal" / "walk7.parquet", seed=7)
@@ -223,7 +223,7 @@ def test_a_new_training_run_refits_and_rescores(tmp_path: Path) -> None:
 
 
 def test_a_bad_source_is_named_and_fails_the_job_after_the_other_stages(tmp_path: Path) -> None:
-    work = _work(tmp_path, JOB.split("[report]")[0])
+    work = work_folder(tmp_path, JOB.split("[report]")[0])
     (work / "logs" / "normal" / "broken.parquet").write_bytes(b"PAR1 not parquet")
     result = run_job(load_job(work / "job.toml", work=work))
     assert [s.name for s in result.stages] == ["ingest", "model", "score"]
@@ -234,13 +234,13 @@ def test_a_bad_source_is_named_and_fails_the_job_after_the_other_stages(tmp_path
 
 
 def test_a_given_model_is_used_as_is_and_must_exist(tmp_path: Path) -> None:
-    work = _work(tmp_path, JOB.replace('where = { scenario = "normal" }\n', ""))
+    work = work_folder(tmp_path, JOB.replace('where = { scenario = "normal" }\n', ""))
     with pytest.raises(JobError, match=r"walk\.trajcheck: no such model file; give \[model\]"):
         run_job(load_job(work / "job.toml", work=work))
 
 
 def test_an_empty_training_selection_is_an_error_naming_the_lake(tmp_path: Path) -> None:
-    work = _work(tmp_path, JOB.replace('scenario = "normal"', 'scenario = "none"'))
+    work = work_folder(tmp_path, JOB.replace('scenario = "normal"', 'scenario = "none"'))
     with pytest.raises(EmptySelectionError, match=r"lake: no runs match scenario=none"):
         run_job(load_job(work / "job.toml", work=work))
 
@@ -249,7 +249,7 @@ def test_an_empty_training_selection_is_an_error_naming_the_lake(tmp_path: Path)
 
 
 def test_trajcheck_run_prints_a_line_per_stage_and_names_failing_runs(tmp_path: Path) -> None:
-    work = _work(tmp_path)
+    work = work_folder(tmp_path)
     toy_log(work / "logs" / "tonight" / "bad.parquet", seed=50, scenario="knee", fault=15.0)
     result = runner.invoke(app, ["run", str(work / "job.toml"), "--work", str(work)])
     assert result.exit_code == EXIT_FLAGGED, result.output
@@ -280,7 +280,7 @@ def test_trajcheck_run_with_a_bad_job_is_one_error_line(tmp_path: Path) -> None:
 
 
 def test_score_records_the_lake_and_model_so_report_needs_nothing_else(tmp_path: Path) -> None:
-    work = _work(tmp_path)
+    work = work_folder(tmp_path)
     toy_log(work / "logs" / "tonight" / "bad.parquet", seed=50, scenario="knee", fault=15.0)
     lake, model, scores = work / "lake", work / "m.trajcheck", work / "S"
     ing = runner.invoke(app, ["ingest", str(work / "logs"), "--lake", str(lake), "--no-com"])
