@@ -1,5 +1,6 @@
 """Read Parquet inputs: a wide layout (time plus channel columns) or a long layout
-(`run, t, joint, position, velocity, effort`), with configurable column names.
+(`run, t, joint, position, velocity, effort`), with configurable column names. Both are read
+in batches (the long layout by `parquet_long`), so memory does not grow with the file.
 
 Pages that carry a CRC are verified as they are read (`core.parquet`): damaged bytes are a
 CorruptSourceError naming the file. A file whose pages carry none ingests with
@@ -13,14 +14,15 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import pyarrow as pa
-import pyarrow.compute as pc
 
 from trajcheck.core import parquet
 from trajcheck.ingest.channels import BASE_FIELDS, FIELDS, Piece
 from trajcheck.ingest.clean import MISSING
 from trajcheck.ingest.errors import CorruptSourceError, MappingError, ParquetSchemaError
+from trajcheck.ingest.parquet_long import LongColumns, LongFile
 from trajcheck.ingest.profiles import RobotProfile, resolve_profile
 from trajcheck.ingest.sources import Source
+from trajcheck.ingest.timecol import time_to_ns
 
 TRUTH_KEY = b"trajcheck.truth"
 WIDE = "parquet-wide"
@@ -59,9 +61,6 @@ class ParquetMapping:
             raise MappingError(
                 f"Parquet time unit must be auto, s, ms, us or ns, not {self.time_unit!r}"
             )
-
-
-_SCALE = {"s": 1e9, "ms": 1e6, "us": 1e3, "ns": 1.0}
 
 
 @dataclass
@@ -119,6 +118,13 @@ class ParquetSource:
                 "(map names with the column-mapping options)"
             )
 
+    def _check_numbers(self, column: str) -> None:
+        typ = self.schema.field(column).type
+        if not (pa.types.is_floating(typ) or pa.types.is_integer(typ)):
+            raise ParquetSchemaError(
+                f"{self.source.path}: column {column!r} has type {typ}, expected numbers"
+            )
+
     def _time_column(self, names: list[str]) -> str:
         m = self.mapping
         if m.time != "auto":
@@ -131,29 +137,10 @@ class ParquetSource:
         return "t"
 
     def _to_ns(self, col: pa.ChunkedArray | pa.Array) -> np.ndarray:
-        unit = self.mapping.time_unit
-        typ = col.type
-        if pa.types.is_timestamp(typ):
-            return pc.cast(col, pa.timestamp("ns")).cast(pa.int64()).to_numpy()
-        if not (pa.types.is_integer(typ) or pa.types.is_floating(typ)):
-            raise ParquetSchemaError(
-                f"{self.source.path}: time column {self.time_col!r} has type {typ}, not numbers"
-            )
-        if col.null_count:
-            raise ParquetSchemaError(
-                f"{self.source.path}: time column {self.time_col!r} has {col.null_count} nulls"
-            )
-        if unit == "auto":
-            unit = "ns" if pa.types.is_integer(typ) else "s"
-        v = col.to_numpy(zero_copy_only=False)
-        if unit == "ns" and pa.types.is_integer(typ):
-            return v.astype(np.int64)
-        v = v.astype(np.float64) * _SCALE[unit]
-        if not np.isfinite(v).all():
-            raise ParquetSchemaError(
-                f"{self.source.path}: time column {self.time_col!r} has non-finite values"
-            )
-        return np.round(v).astype(np.int64)
+        """(K,) int64 ns of the time column, checked (see `timecol.time_to_ns`)."""
+        return time_to_ns(
+            col, path=self.source.path, name=self.time_col, unit=self.mapping.time_unit
+        )
 
     def runs(self) -> list[ParquetRun]:
         """The file's runs (one for the wide layout)."""
@@ -183,11 +170,7 @@ class ParquetSource:
         has_base = all(c in self.schema.names for c in base_cols)
         for src_cols in joints.values():
             for src in src_cols.values():
-                typ = self.schema.field(src).type
-                if not (pa.types.is_floating(typ) or pa.types.is_integer(typ)):
-                    raise ParquetSchemaError(
-                        f"{self.source.path}: column {src!r} has type {typ}, expected numbers"
-                    )
+                self._check_numbers(src)
         run = ParquetRun(None, profile, iter(()), WIDE, f"column:{self.time_col}", notes=notes)
         run.pieces = self._wide_pieces(joints, index, profile, base_cols if has_base else None)
         return run
@@ -224,65 +207,29 @@ class ParquetSource:
 
     # -- long -----------------------------------------------------------------------------------
     def _long(self) -> list[ParquetRun]:
+        """The runs of a long file, scanned first (see `parquet_long`), each read lazily."""
         m = self.mapping
         self._missing([m.run, m.joint], "long")
-        value_cols = [c for c in (m.position, m.velocity, m.effort) if c in self.schema.names]
-        if not value_cols:
+        fields = (m.position, m.velocity, m.effort)
+        values = tuple((c, k) for k, c in enumerate(fields) if c in self.schema.names)
+        if not values:
             self._missing([m.position], "long")
-        try:
-            table = self.file.read(columns=[m.run, self.time_col, m.joint, *value_cols])
-        except (pa.ArrowException, OSError) as err:
-            raise CorruptSourceError(
-                f"{self.source.path}: cannot read Parquet data: {err}"
-            ) from err
-        run_keys = table.column(m.run).cast(pa.string())
-        joint_names = table.column(m.joint).cast(pa.string())
-        t_ns = self._to_ns(table.column(self.time_col))
-        values = np.full((table.num_rows, 3), MISSING)
-        for c in value_cols:
-            col = table.column(c).cast(pa.float64())
-            v = col.to_numpy(zero_copy_only=False)
-            if col.null_count:
-                v = np.where(col.is_null().to_numpy(zero_copy_only=False), MISSING, v)
-            values[:, (m.position, m.velocity, m.effort).index(c)] = v
-        keys = run_keys.to_numpy(zero_copy_only=False)
-        jn = joint_names.to_numpy(zero_copy_only=False)
-        if any(k is None for k in keys) or any(j is None for j in jn):
-            raise ParquetSchemaError(
-                f"{self.source.path}: long Parquet has null {m.run!r} or {m.joint!r} values"
-            )
+        for c, _ in values:
+            self._check_numbers(c)
+        cols = LongColumns(m.run, m.joint, self.time_col, values)
+        reader = LongFile(self.file, self.source.path, cols, self._to_ns, self.rows_per_piece)
+        scans = reader.scan()
+        if not scans:
+            raise ParquetSchemaError(f"{self.source.path}: long Parquet has no rows")
         out = []
-        for key in dict.fromkeys(keys):
-            rows = np.flatnonzero(keys == key)
-            out.append(self._long_run(str(key), t_ns[rows], jn[rows], values[rows]))
+        for scan in scans:
+            notes: list[str] = list(self.notes)
+            profile = resolve_profile(self.profile, list(scan.joints), notes)
+            index = profile.index_map()
+            if any(n not in index for n in scan.joints):
+                notes.append(f"rows of joints outside profile {profile.name} skipped")
+            run = ParquetRun(scan.key, profile, iter(()), LONG, f"column:{self.time_col}")
+            run.notes = notes
+            run.pieces = reader.pieces(scan, index, len(profile.joint_names), run.dropped)
+            out.append(run)
         return out
-
-    def _long_run(
-        self, key: str, t_ns: np.ndarray, jn: np.ndarray, values: np.ndarray
-    ) -> ParquetRun:
-        names = list(dict.fromkeys(jn.tolist()))
-        notes: list[str] = list(self.notes)
-        profile = resolve_profile(self.profile, names, notes)
-        index = profile.index_map()
-        J = len(profile.joint_names)
-        col = np.array([index.get(n, J) for n in jn], dtype=np.intp)
-        if (col == J).any():
-            notes.append(f"rows of joints outside profile {profile.name} skipped")
-        stamps, row = np.unique(t_ns, return_inverse=True)
-        arr = np.full((stamps.size, J + 1, 3), MISSING)
-        dropped: Counter[str] = Counter()
-        # (t, joint) pairs that occur twice: exact copies are dropped, conflicts keep the first.
-        pair = row.astype(np.int64) * (J + 1) + col
-        _, first = np.unique(pair, return_index=True)
-        if first.size < pair.size:
-            rest = np.setdiff1d(np.arange(pair.size), first)
-            kept = {int(pair[i]): i for i in first}
-            for i in rest:
-                k = kept[int(pair[i])]
-                same = np.array_equal(values[i], values[k], equal_nan=True)
-                dropped["duplicates_dropped" if same else "conflicting_duplicate_dropped"] += 1
-        arr[row[first], col[first]] = values[first]
-        piece = Piece(stamps, arr[:, :J])
-        return ParquetRun(
-            key, profile, iter([piece]), LONG, f"column:{self.time_col}", dropped, notes
-        )

@@ -232,3 +232,45 @@ def unprivileged_prefix() -> list[str] | None:
     prefix = [setpriv, "--bounding-set=-dac_override,-dac_read_search"]
     probe = subprocess.run([*prefix, "true"], capture_output=True, check=False)
     return prefix if probe.returncode == 0 else None
+
+
+def write_long_parquet(
+    path: Path,
+    recs: dict[str, Recording],
+    *,
+    order: str = "time",
+    row_group_size: int | None = None,
+) -> Path:
+    """Runs `recs` (run key -> recording) in the long layout (run, t_ns, joint, position,
+    velocity, effort): one row per joint and sample.
+
+    order: "time" (each run's rows by sample, then joint; runs interleaved sample by sample),
+    "run" (one run after the other) or "joint" (each run's rows joint by joint, as
+    `DataFrame.melt` leaves them).
+    """
+    parts = []
+    for key, rec in recs.items():
+        n, J = rec.pos.shape
+        if order == "joint":
+            s, j = np.repeat(np.arange(n)[None, :], J, 0).ravel(), np.repeat(np.arange(J), n)
+        else:
+            s, j = np.repeat(np.arange(n), J), np.tile(np.arange(J), n)
+        parts.append(
+            {
+                "run": np.full(s.size, key, dtype=object),
+                "t_ns": rec.t_ns[s],
+                "joint": np.asarray(rec.names, dtype=object)[j],
+                "position": rec.pos[s, j],
+                "velocity": rec.vel[s, j],
+                "effort": rec.eff[s, j],
+                "_sample": s,
+            }
+        )
+    cols = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
+    if order == "time" and len(parts) > 1:
+        keep = np.argsort(cols["_sample"], kind="stable")  # interleave the runs
+        cols = {k: v[keep] for k, v in cols.items()}
+    del cols["_sample"]
+    table = pa.table({k: pa.array(v) for k, v in cols.items()})
+    pq.write_table(table, path, row_group_size=row_group_size)
+    return path
