@@ -342,6 +342,10 @@ class _Staging:
 
     def _open(self) -> tuple[RunWriter, RobotProfile]:
         profile = _profile(self.run)
+        if not profile.joint_names:
+            raise SourceError(
+                f"{self.run.source.path}: no joint names in the samples: no channel to ingest"
+            )
         self.with_com = self.opts.com and profile.has_com
         channels = lake_channels(profile.joint_names, com=self.with_com)
         self.writer = RunWriter(self.lake.path, self.run.run_id, channels, hook=self.opts.hook)
