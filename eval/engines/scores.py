@@ -5,6 +5,7 @@ A SCORES folder holds
     SCORES/samples/<run_id>.parquet   run_id, t, t_model, score, label, <group>.score|label
     SCORES/runs.parquet               one row per run, RUNS_SCHEMA (see `scoring.score_frame`)
     SCORES/meta.json                  optional: what wrote it (lake, model), for `trajcheck report`
+    SCORES/.lock                      held (flock) by the scoring that writes the folder
 
 Every file is written to a temporary name and renamed into place (`write_atomic`), so a crash
 leaves the old files; every Parquet page carries a checksum, verified by the readers
@@ -20,11 +21,12 @@ engines (`engines.local`, `engines.ray`) write through this module, so they writ
 
 from __future__ import annotations
 
+import fcntl
 import json
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import IO, TYPE_CHECKING, Any
 
 import pandas as pd
 import pyarrow as pa
@@ -49,6 +51,7 @@ if TYPE_CHECKING:
     from trajcheck.eval.detect.estimator import Detector
 
 __all__ = [
+    "LOCK_FILE",
     "META_FILE",
     "RUNS_FILE",
     "RUNS_SCHEMA",
@@ -65,6 +68,7 @@ __all__ = [
     "check_out_folder",
     "check_tables",
     "commit_runs",
+    "lock_scores",
     "plan_scoring",
     "prepare_scoring",
     "read_meta",
@@ -72,6 +76,7 @@ __all__ = [
     "read_scores_folder",
     "samples_file",
     "select_runs",
+    "sweep_temporaries",
     "write_atomic",
     "write_meta",
     "write_samples",
@@ -87,6 +92,9 @@ SAMPLES_DIR = "samples"
 
 RUNS_FILE = "runs.parquet"
 """The per-run table, one row per run."""
+
+LOCK_FILE = ".lock"
+"""Empty file whose `flock` a scoring holds (`lock_scores`); hidden, so readers skip it."""
 
 META_FILE = "meta.json"
 """What wrote the folder (lake, model, nominal rates), for `trajcheck report`; optional."""
@@ -416,13 +424,44 @@ class ScoringPlan:
     todo: list[str]
     sha: dict[str, Any]
     existing: pd.DataFrame
+    lock: IO[str] | None = field(default=None, repr=False)
+
+
+def lock_scores(out: Path) -> IO[str]:
+    """Hold SCORES `out`'s lock (`LOCK_FILE`, an exclusive `flock`) for one scoring; the open
+    file holds it until closed, or until the process ends, however it ends. Raises
+    OutputFolderError where another process is scoring into `out`."""
+    fh = (out / LOCK_FILE).open("a")
+    try:
+        fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError as err:
+        fh.close()
+        raise OutputFolderError(
+            f"{out}: another `trajcheck score` is writing this SCORES folder; "
+            "wait for it to end, or write to another folder"
+        ) from err
+    return fh
+
+
+def sweep_temporaries(out: Path) -> int:
+    """Remove the atomic writes' temporaries (`.<name>.<random>.tmp`, `core.files`) that a
+    killed scoring left in SCORES `out` and its samples/; call it holding `lock_scores`, so
+    that none is live. Returns how many it removed."""
+    removed = 0
+    for folder in (out, out / SAMPLES_DIR):
+        for tmp in folder.glob(".*.tmp"):
+            tmp.unlink(missing_ok=True)
+            removed += 1
+    return removed
 
 
 def prepare_scoring(
     detector: Detector, lake: LakeLike, out: str | Path, where: Selection, force: bool
 ) -> ScoringPlan:
     """Every engine's first step: check `detector` is fitted, plan (`plan_scoring`: `where`
-    selects the runs, `force` rescores runs already scored) and create SCORES/samples/.
+    selects the runs, `force` rescores runs already scored), create SCORES/samples/, take the
+    folder's lock (`lock_scores`, held by the plan) and remove what a killed scoring left
+    (`sweep_temporaries`).
 
     Raises (NotFittedError, OutputFolderError, EmptySelectionError, IncompatibleModelError,
     MissingChannelsError) before anything is written.
@@ -431,4 +470,6 @@ def prepare_scoring(
     lake, out = as_lake(lake), Path(out)
     report, todo, sha, existing = plan_scoring(det, lake, out, where, force)
     (out / SAMPLES_DIR).mkdir(parents=True, exist_ok=True)
-    return ScoringPlan(det, lake, out, report, todo, sha, existing)
+    lock = lock_scores(out)
+    sweep_temporaries(out)
+    return ScoringPlan(det, lake, out, report, todo, sha, existing, lock)

@@ -230,3 +230,26 @@ def test_score_prints_no_torch_warning(model: Path, lake: Path, tmp_path: Path) 
     assert result.exit_code == 0, result.output
     messages = [str(w.message) for w in caught] + [result.output]
     assert not [m for m in messages if "not writable" in m or "non-writable" in m]
+
+
+# -- a killed scoring's leftovers, concurrent scorings -------------------------------------------
+
+
+def test_a_rerun_removes_a_killed_scorings_temporaries_under_the_lock(
+    model: Path, lake: Path, tmp_path: Path
+) -> None:
+    out = tmp_path / "scores"
+    assert _score(model, lake, out).exit_code == 0
+    clean = _files(out)
+    left = [out / "samples" / ".r0.parquet.abc123.tmp", out / ".runs.parquet.x9.tmp"]
+    for tmp in left:
+        tmp.write_bytes(b"half a file")  # what a kill inside an atomic write leaves
+    with scores.lock_scores(out):  # another scoring holds the folder
+        result = _score(model, lake, out, "--force")
+        assert result.exit_code == 1
+        assert f"Error: {out}: another `trajcheck score` is writing this SCORES folder" in (
+            result.output
+        )
+        assert all(tmp.exists() for tmp in left)  # a live scoring's temporaries are kept
+    assert _score(model, lake, out).exit_code == 0
+    assert _files(out) == clean

@@ -254,11 +254,6 @@ def test_a_killed_score_reruns_to_clean_scores_byte_for_byte(
             assert run.status == 9, run.kill  # killed at that commit point
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="issue 11: a score killed inside an atomic write leaves its hidden temporary "
-    "(SCORES/samples/.<run>.parquet.<random>.tmp) and the rerun does not remove it",
-)
 def test_a_killed_score_leaves_no_temporary_after_its_rerun(
     killed_scores: list[Killed],
 ) -> None:
