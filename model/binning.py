@@ -4,9 +4,12 @@ Replacing the samples of one knot by their summed weight and weighted mean value
 penalised least-squares objective only by a constant, so the fit is exact for ties (docs/method.md
 §2.7). On the scalable path each cell of the time axis becomes two pseudo-samples that
 keep the cell's sums of w, w t, w t^2, w y and w t y (`_two_point_cells`): for a fit that is
-quadratic within a cell the objective changes only by a constant, so the binning error is
-third order in the cell width. (One knot per cell at the mean time, the obvious reduction, moves
-noisy samples in time and was measured ~10x less accurate at the same number of knots.)
+quadratic within a cell the objective changes only by a constant. The spline is cubic within a
+cell, so the error in the fit is second order in the cell width, as measured (halving the cells
+divides the deviation from the exact spline by ~4; tests/model/test_binned.py). (One knot per
+cell at the mean time, the obvious reduction, moves noisy samples in time and was measured ~10x
+less accurate at the same number of knots.) Binning is only used where a caller asks for cells:
+the exact path (`knots=None`) is O(N) at any size (docs/method.md §2.9).
 Channels with their own missing samples share the cell's times (from the row weights, the
 largest weight of a sample's channels) and keep their own values, weights and slopes.
 """
@@ -121,9 +124,10 @@ def _two_point_cells(
     from the row weights) and, per channel, weighted mean value v and weighted slope b becomes
     the samples (m - D, v - b D) and (m + D, v + b D), weight W / 2 each. They reproduce the
     cell's sums of w, w t, w t^2, w y and w t y, so for any r that is quadratic within the cell
-    the binned objective differs from the raw one only by a constant: the binning error is
-    third order in the cell width, where putting all samples at one time moves noisy samples
-    in time (first order). Cells with one distinct time keep one sample. A channel with its own
+    the binned objective differs from the raw one only by a constant; for the spline (cubic
+    within the cell) the fit's error is second order in the cell width (measured), where
+    putting all samples at one time moves noisy samples in time (first order). Cells with one
+    distinct time keep one sample. A channel with its own
     missing samples keeps its sums of w, w y and w t y about the shared times, but not its own
     mean time: a first-order error of slope times that shift, as with one knot per cell.
     """

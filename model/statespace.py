@@ -119,16 +119,16 @@ def weight_groups(W: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
 def _problem(knots: torch.Tensor, W: torch.Tensor, Y: torch.Tensor, A: torch.Tensor | None, n: int):
     Phi, Q = transitions(A, n, knots[1:] - knots[:-1])
     groups, group = weight_groups(W)
-    Wn = W.cpu().numpy()
     Yn = np.ascontiguousarray(Y.cpu().numpy())
-    first = np.argmax(Wn > 0, axis=0)
+    group_np = group.cpu().numpy()
+    first = (groups > 0).to(torch.uint8).argmax(0).cpu().numpy()[group_np]
     ref = np.zeros((n, 1, Yn.shape[1]))
     ref[0, 0] = Yn[first, np.arange(Yn.shape[1])]
     return _Problem(
         Phi=np.ascontiguousarray(Phi.cpu().numpy()),
         Q=np.ascontiguousarray(Q.cpu().numpy()),
         groups=np.ascontiguousarray(groups.cpu().numpy()),
-        group=group.cpu().numpy(),
+        group=group_np,
         Y=Yn,
         ref=ref,
     )
@@ -409,3 +409,42 @@ def solve_statespace(
         gcv=back(gcv),
         at_edge=back(at_edge),
     )
+
+
+def smoother_diagonal(
+    knots: torch.Tensor, W: torch.Tensor, rho: float, n: int, A: torch.Tensor | None
+) -> torch.Tensor:
+    """Diagonal of the smoother ("hat") matrix on the knots, `S_kk = d yhat_k / d ybar_k`.
+
+    O(M) from the backward pass of `kalman.leverages` (docs/method.md §2.9); its sum is the
+    trace GCV uses. knots: (M,) s; W: (M,) summed weights; rho: the smoothing; n: order; A:
+    companion matrix or None. Returns (M,), 0 where W is 0, on W's device.
+    """
+    prob = _problem(knots, W[:, None], torch.zeros_like(W)[:, None], A, n)
+    gains = _gains(prob, np.zeros(1, dtype=np.int64), np.array([float(rho)]))
+    diag = np.zeros((knots.shape[0], 1))
+    kalman.leverages(
+        prob.Phi, gains.K, gains.Finv, gains.V, gains.Sinv, gains.W, gains.rho, diag, True
+    )
+    return torch.as_tensor(diag[:, 0], device=W.device)
+
+
+def gcv_at(
+    knots: torch.Tensor,
+    W: torch.Tensor,
+    Y: torch.Tensor,
+    rho: torch.Tensor,
+    stats: GcvStats,
+    n: int,
+    A: torch.Tensor | None,
+) -> torch.Tensor:
+    """GCV score `N RSS / (N - tr S)^2` of each channel at the given rho (C,) -> (C,).
+
+    The function `solve_statespace` minimises (docs/method.md §2.6, §2.9); arguments as there.
+    """
+    prob = _problem(knots, W, Y, A, n)
+    np_stats = GcvStats(
+        stats.n_raw.cpu().numpy().astype(np.float64), stats.rss_within.cpu().numpy()
+    )
+    _, _, gcv = _solve_fixed(prob, rho.cpu().numpy().astype(np.float64), np_stats)
+    return torch.as_tensor(gcv, device=Y.device)

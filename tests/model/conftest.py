@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import sys
 from collections.abc import Iterator
+from pathlib import Path
 
 import pytest
 import torch
@@ -20,3 +22,8 @@ def _one_torch_thread() -> Iterator[None]:
     torch.set_num_threads(1)
     yield
     torch.set_num_threads(previous)
+
+
+# The suite runs with --import-mode=importlib, which puts no test folder on sys.path: make the
+# oracles (`model_oracles`) importable by the test modules.
+sys.path.insert(0, str(Path(__file__).parent))

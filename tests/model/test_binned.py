@@ -111,3 +111,18 @@ def test_two_knots_per_cell_keep_the_cells_moments(rng: np.random.Generator) -> 
                 (t[theirs] * Y[theirs, c]).sum(),
                 rtol=1e-9,
             )
+
+
+def test_binning_error_is_second_order_in_the_cell_width() -> None:
+    # Measured, not assumed: against the exact spline on the same samples, halving the cells
+    # divides the deviation by ~4 (second order), not 8; the docstrings say so.
+    data = make_runs(4, n_channels=3, rates_hz=(1000.0, 1000.0), seed=3)
+    t, Y = data.pooled()
+    grid = np.linspace(t[0], t[-1], 20_000)
+    for rho in (1e-5, 3e-4):
+        exact = SmoothingSpline(rho=rho, knots=None, device="cpu").fit(t, Y).predict(grid).numpy()
+        err = []
+        for cells in (1200, 2400):
+            fit = SmoothingSpline(rho=rho, knots=cells, device="cpu").fit(t, Y)
+            err.append((np.abs(fit.predict(grid).numpy() - exact).max(0) / Y.std(0)).max())
+        assert 3.0 < err[0] / err[1] < 6.0, (rho, err)

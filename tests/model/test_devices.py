@@ -50,3 +50,24 @@ def test_default_device_is_cuda_when_available() -> None:
     spl = SmoothingSpline(rho=1e-2).fit(np.arange(10.0), np.arange(10.0) ** 2)
     expected = "cuda" if torch.cuda.is_available() else "cpu"
     assert spl.predict([1.0]).device.type == expected
+
+
+@pytest.mark.parametrize("device", DEVICES)
+@pytest.mark.parametrize("order", [2, 3])
+def test_state_space_path_same_to_1e10(device: str, order: int, rng: np.random.Generator) -> None:
+    # The exact O(N) path (knots=None, method="statespace") with GCV per channel: the same
+    # rho, and the same curve and derivatives 0..2n-1 to 1e-10 of each channel's scale.
+    t = irregular_times(rng, 2000)
+    Y = np.stack([wiggle(t), 30 * np.sin(t)], axis=1) + 0.05 * rng.standard_normal((2000, 2))
+    Y[rng.random(2000) < 0.1, 1] = np.nan
+    cpu = SmoothingSpline(order=order, rho="auto", device="cpu").fit(t, Y)
+    dev = SmoothingSpline(order=order, rho="auto", device=device).fit(t, Y)
+    assert dev.states_.device.type == device
+    np.testing.assert_allclose(dev.rho_.cpu().numpy(), cpu.rho_.numpy(), rtol=1e-10)
+    grid = np.linspace(t.min() - 1, t.max() + 1, 3000)
+    for k in range(2 * order):
+        ref = cpu.predict(grid, k).numpy()
+        out = dev.predict(grid, k)
+        assert out.device.type == device
+        scale = np.abs(ref).max(0)
+        assert (np.abs(out.cpu().numpy() - ref).max(0) / scale).max() <= 1e-10, k

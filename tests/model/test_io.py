@@ -178,3 +178,52 @@ def test_saved_file_has_the_usual_mode(fitted: SmoothingSpline, tmp_path: Path) 
     finally:
         os.umask(old)
     assert path.stat().st_mode & 0o777 == 0o644
+
+
+def _write_version_1(spline: SmoothingSpline, path: Path) -> None:
+    """A file exactly as trajcheck wrote them before format version 2 (kernel form only)."""
+    names = ("knots", "tau", "beta", "rho", "gcv", "n_samples")
+    tensors = {k: getattr(spline, k + "_").to(torch.float64).contiguous() for k in names}
+    header = {
+        "format": "trajcheck.spline",
+        "version": 1,
+        "order": 2,
+        "origin": float(spline.origin_),
+        "y_ndim": int(spline.y_ndim_),
+        "rho_param": "auto",
+        "knots_param": spline.knots,
+    }
+    _resave(path, tensors, header)
+
+
+def test_version_1_files_still_load(rng: np.random.Generator, tmp_path: Path) -> None:
+    t = irregular_times(rng, 200)
+    Y = np.stack([wiggle(t), 10 * np.cos(t)], axis=1) + 0.05 * rng.standard_normal((200, 2))
+    old = SmoothingSpline(rho="auto", knots=80, method="dense", device="cpu").fit(t, Y)
+    path = tmp_path / "v1.safetensors"
+    _write_version_1(old, path)
+    loaded = SmoothingSpline.load(path, device="cpu")
+    assert loaded.representation_ == "kernel"
+    assert loaded.method == "dense"
+    assert not loaded.gcv_at_edge_.any()
+    grid = np.linspace(t.min() - 1, t.max() + 1, 400)
+    for k in range(4):
+        torch.testing.assert_close(loaded.predict(grid, k), old.predict(grid, k), rtol=0, atol=0)
+    # Written again, it is a version 2 file of the same fit.
+    again = SmoothingSpline.load(loaded.save(tmp_path / "v2.safetensors"), device="cpu")
+    torch.testing.assert_close(again.predict(grid), old.predict(grid), rtol=0, atol=0)
+
+
+def test_state_form_round_trip_keeps_every_derivative(
+    rng: np.random.Generator, tmp_path: Path
+) -> None:
+    t = irregular_times(rng, 300)
+    y = wiggle(t) + 0.05 * rng.standard_normal(300)
+    spl = SmoothingSpline(order=3, rho="auto", rho_floor=1e-9, device="cpu").fit(t, y)
+    loaded = SmoothingSpline.load(spl.save(tmp_path / "s.safetensors"), device="cpu")
+    assert loaded.representation_ == "state"
+    assert loaded.rho_floor == 1e-9
+    grid = np.linspace(t.min() - 1, t.max() + 1, 300)
+    for k in range(6):
+        torch.testing.assert_close(loaded.predict(grid, k), spl.predict(grid, k), rtol=0, atol=0)
+    torch.testing.assert_close(loaded.gcv_at_edge_, spl.gcv_at_edge_)
