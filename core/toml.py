@@ -28,7 +28,7 @@ def read_named_toml(
     (with a message naming the file) when there is no such file or it cannot be read.
     """
     path = Path(name_or_path)
-    if not path.suffix and not path.exists():
+    if not path.suffix and not path.is_file():  # a folder of that name is not the file either
         path = folder / f"{name_or_path}.toml"
         if not path.exists():
             shipped = ", ".join(sorted(p.stem for p in folder.glob("*.toml")))

@@ -45,3 +45,13 @@ def test_named_file_by_path_or_shipped_name(tmp_path: Path) -> None:
     assert (path, text) == (tmp_path / "walk.toml", "x = 1\n")
     with pytest.raises(TomlFileError, match=r"scenario 'run': no such file .* \(shipped: walk\)"):
         read_named_toml("run", tmp_path, "scenario", TomlFileError)
+
+
+def test_a_folder_of_the_same_name_does_not_hide_the_shipped_file(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # `trajcheck run nightly` after the job made its output folder nightly/ in the work folder.
+    (tmp_path / "walk.toml").write_text("x = 1\n")
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "walk").mkdir()
+    assert read_named_toml("walk", tmp_path, "scenario", TomlFileError)[0] == tmp_path / "walk.toml"
