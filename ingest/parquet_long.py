@@ -81,10 +81,8 @@ class LongFile:
     def _batches(
         self, columns: list[str], groups: list[int] | None, size: int
     ) -> Iterator[pa.RecordBatch]:
-        if groups == []:
-            return
         try:
-            yield from self.file.iter_batches(batch_size=size, columns=columns, row_groups=groups)
+            yield from row_group_batches(self.file, columns, groups, size)
         except (pa.ArrowException, OSError) as err:
             raise CorruptSourceError(f"{self.path}: cannot read Parquet data: {err}") from err
 
@@ -194,6 +192,16 @@ class LongFile:
                 v = np.where(col.is_null().to_numpy(zero_copy_only=False), MISSING, v)
             vals[:, k] = v
         return t, lut[codes], vals
+
+
+def row_group_batches(
+    file: pq.ParquetFile, columns: list[str] | None, groups: list[int] | None, size: int
+) -> Iterator[pa.RecordBatch]:
+    """Batches of at most `size` rows of `columns`, one row group (of `groups`, None = all)
+    after the other, each through a reader of its own: pyarrow's reader over many row groups
+    keeps memory that grows with the file (apache/arrow#43387), one per row group does not."""
+    for g in range(file.num_row_groups) if groups is None else groups:
+        yield from file.iter_batches(batch_size=size, columns=columns, row_groups=[g])
 
 
 def _groups(codes: np.ndarray) -> list[np.ndarray]:

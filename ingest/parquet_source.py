@@ -19,7 +19,7 @@ from trajcheck.core import parquet
 from trajcheck.ingest.channels import BASE_FIELDS, FIELDS, Piece
 from trajcheck.ingest.clean import MISSING
 from trajcheck.ingest.errors import CorruptSourceError, MappingError, ParquetSchemaError
-from trajcheck.ingest.parquet_long import LongColumns, LongFile
+from trajcheck.ingest.parquet_long import LongColumns, LongFile, row_group_batches
 from trajcheck.ingest.profiles import RobotProfile, resolve_profile
 from trajcheck.ingest.sources import Source
 from trajcheck.ingest.timecol import time_to_ns
@@ -178,7 +178,7 @@ class ParquetSource:
     def _wide_pieces(self, joints, index, profile, base_cols) -> Iterator[Piece]:  # type: ignore[no-untyped-def]
         J = len(profile.joint_names)
         try:
-            for batch in self.file.iter_batches(batch_size=self.rows_per_piece):
+            for batch in row_group_batches(self.file, None, None, self.rows_per_piece):
                 t_ns = self._to_ns(batch.column(self.time_col))
                 arr = np.full((batch.num_rows, J, 3), MISSING)
                 for joint, cols in joints.items():
