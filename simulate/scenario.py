@@ -113,8 +113,8 @@ RANGES: dict[str, dict[str, Range]] = {
         "epoch_ns": Range(0, 4_102_444_800_000_000_000, "ns", "1970 to 2100 (UTC): int64 room"),
     },
     "gait": {
-        "step_length": Range(0.0, 0.5, "m", "0.80 m legs reach 0.28 m fore and aft"),
-        "single_s": Range(0.1, 5.0, "s", "a tenth of a second to a slow step"),
+        "step_length": Range(0.0, 0.25, "m", "0.3 m falls: 0.80 m legs reach 0.28 m ahead"),
+        "single_s": Range(0.2, 5.0, "s", "0.1 s steps fall; 5 s, a slow step"),
         "double_s": Range(0.1, 5.0, "s", "a tenth of a second to a long pause"),
         "swing_height": Range(0.0, 0.3, "m", "up to well over a stair's rise"),
         "stand_start_s": Range(0.1, 10.0, "s", "keep >= 1.5 s: the ZMP preview looks 1.6 s ahead"),

@@ -149,7 +149,7 @@ BAD = [
     ('name = "x"\n[gait]\npace = 2\n', r"\[gait\]: unknown key 'pace' \(known: double_s,"),
     (
         'name = "x"\n[gait]\nsingle_s = 0.0\n',
-        r"\[gait\]: value 0 out of range \[0\.1, 5\] for single_s \(s\)$",
+        r"\[gait\]: value 0 out of range \[0\.2, 5\] for single_s \(s\)$",
     ),
     ('name = "x"\ngait = 1\n', r"\[gait\] must be a table"),
     ('name = "x"\n[[faults]\nkind = "trip"\n', "not valid TOML"),
@@ -277,7 +277,7 @@ OUT_OF_RANGE = [
     (REC + "base_noise = 1.0\n", r"\[0, 0\.1\] for base_noise \(m\)$"),
     (REC + "epoch_ns = -1\n", r"value -1 out of range \[0, 4102444800000000000\] for epoch_ns"),
     (REC + "epoch_ns = 1.7e18\n", "field 'epoch_ns' must be an integer, got 1.7e"),
-    (GAIT + "step_length = 2.0\n", r"\[gait\]: value 2 out of range \[0, 0\.5\] for step_length"),
+    (GAIT + "step_length = 2.0\n", r"\[gait\]: value 2 out of range \[0, 0\.25\] for step_length"),
     (GAIT + "swing_height = 1.0\n", r"\[gait\]: value 1 out of range \[0, 0\.3\] for swing_"),
     (GAIT + "stand_end_s = 1e300\n", r"value 1e\+300 out of range \[0\.1, 10\] for stand_end_s"),
     ('name = "x"\nsteps = 9223372036854775807\n', r"9223372036854775807 out of range \[1, 50\]"),
