@@ -14,6 +14,7 @@ import typer
 from trajcheck.eval.cli.support import EXIT_FLAGGED, FailOnOption, echo_failing, user_errors
 
 if TYPE_CHECKING:
+    from trajcheck.eval.detect.calibration import RunCalibration
     from trajcheck.eval.detect.estimator import Detector
     from trajcheck.eval.engines import ScoreReport
 
@@ -25,6 +26,7 @@ __all__ = [
     "fit_summary",
     "parse_where",
     "register",
+    "run_rule_summary",
     "score",
     "score_summary",
 ]
@@ -97,12 +99,39 @@ def fit(
 
 
 def fit_summary(det: Detector, out: Path) -> str:
-    """`trajcheck fit`'s one line: runs, channels, groups, the two run thresholds, the file."""
-    return (
+    """`trajcheck fit`'s two lines: runs, channels, groups, the two run thresholds and the file;
+    then the run rule, the false-alarm rate it delivers (guaranteed or assumed, and the check
+    of the assumption) and the training runs a guarantee at the rate asked needs."""
+    first = (
         f"fitted on {det.n_runs_} runs, {len(det.channels_)} channels "
         f"({len(det.groups_)} groups); run thresholds {det.thresholds_[0]:.4g} (window), "
         f"{det.thresholds_[1]:.4g} (whole run); wrote {out}"
     )
+    return first + "\n" + run_rule_summary(det.calibration_)
+
+
+def run_rule_summary(cal: RunCalibration) -> str:
+    """One line saying which run rule a model uses and what false-alarm rate it promises."""
+    asked = f"{cal.nominal:.3g}"
+    if cal.rule == "conformal":
+        line = (
+            f"run rule: conformal (rank {cal.k} of {cal.n_runs + 1}): false-alarm rate "
+            f"<= {cal.rate:.3g} guaranteed for runs exchangeable with the training runs "
+            f"(asked {asked})"
+        )
+    else:
+        checks = ", ".join(f"{p:.2g}" for p in cal.normality_p)
+        line = (
+            f"run rule: parametric (log-normal leave-one-out statistics, Gaussian copula; "
+            f"Shapiro-Wilk p = {checks}): false-alarm rate {asked} if that holds; a guarantee "
+            f"at {asked} (conformal) needs >= {cal.runs_for_guarantee} training runs, "
+            f"have {cal.n_runs}"
+        )
+        if any(p < 0.05 for p in cal.normality_p):
+            line += "; the statistics do not look log-normal (p < 0.05): the rate is not assured"
+    if cal.margin != 1.0:
+        line += f"; thresholds x{cal.margin:g} (loo_margin): the rate is below that"
+    return line
 
 
 def score(

@@ -1,32 +1,47 @@
-"""The run-level decision: a smoothed exceedance statistic and its calibrated threshold.
+"""The run-level decision: two run statistics and a threshold rule with a stated rate.
 
 Per-sample labels alone cannot decide a run: with ~10 training runs even well-calibrated
 per-sample quantiles flag almost every normal run somewhere (docs/method.md §6). A run is
 judged by two statistics of its capped sample scores (1 = the sample threshold), each per joint
 group, max over groups: the maximum over time of a short windowed mean (sudden events: a trip,
 a fall; brief spikes are averaged away) and the whole-run mean (faults present all along, too
-small for any one window). Each is calibrated at half the false-alarm rate (Bonferroni).
+small for any one window).
 
-The threshold is calibrated on leave-one-run-out statistics of the training runs (each run
-scored by a model that never saw it). With ~10 runs an empirical 95 % quantile does not exist, so
-we extrapolate: the predictive upper (1 - alpha) bound for a new run under a log-normal fit,
-exp(m + t_{R-1}(1 - alpha) sd sqrt(1 + 1/R)) (it accounts for m and sd being estimated from R
-values), and never less than a margin (default 1.5) times the largest LOO statistic. The max of
-R values sits near the 1 - 1/(R + 1) quantile (about 91 % for 10 runs), short of 95 %; and the
-LOO statistics of gait runs are heavy-tailed (one atypical run in ten is common, and it inflates
-the log-normal sd less than it moves the tail), so the margin is the conservative side of that
-extrapolation. No training run, scored fairly, is flagged.
+The thresholds come from leave-one-run-out statistics of the training runs (each run scored by
+a model that never saw it) by one rule for the pair, no hidden margin (docs/method.md §6.3):
+- conformal: rank among the leave-one-out values; a new exchangeable normal run is flagged with
+  probability at most k / (R + 1), which needs R >= 19 training runs for 5 %;
+- parametric: log statistics normal (checked on the leave-one-out values and recorded), joined
+  by a Gaussian copula, Student t predictive bounds; the rate is the nominal one under that
+  assumption;
+- auto (the default): conformal where R allows the rate, parametric otherwise.
+The run is flagged when either statistic exceeds its threshold; the two thresholds sit at one
+common predictive level chosen so that the pair, not each, has the rate (no Bonferroni split).
+`calibrate_runs` returns the rule, the nominal and the delivered rate, so the model file and
+`trajcheck fit` can say what is promised. `clopper_pearson` and `exceedances` measure what is
+delivered (`trajcheck calibrate`).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import math
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass, fields
+from typing import Any
 
 import numpy as np
-from scipy import stats
+from scipy import optimize, special, stats
+
+from trajcheck.eval.errors import TrainingDataError
 
 __all__ = [
+    "RUN_RULES",
+    "RunCalibration",
     "RunStatistic",
+    "calibrate_runs",
+    "clopper_pearson",
+    "conformal_runs_needed",
+    "exceedances",
     "first_alarm",
     "run_mean_statistic",
     "run_statistic",
@@ -115,14 +130,226 @@ def first_alarm(
     return float(t[hits[0]]) if hits.size else float(centre - window_s / 2)
 
 
-def threshold_from_loo(loo: np.ndarray, false_alarm_rate: float, margin: float = 1.5) -> float:
-    """Run threshold from leave-one-run-out statistics (R,) at the stated false-alarm rate.
+# -- the run threshold rule (docs/method.md §6.3) -----------------------------------------------
 
-    max(log-normal predictive (1 - rate) bound, margin x max LOO statistic); needs R >= 3.
+#: Run rules: "auto" = conformal where the training runs allow the rate, else parametric.
+RUN_RULES = ("auto", "conformal", "parametric")
+
+#: Floor of a run statistic before its logarithm (a run with no known window has statistic 0).
+_STAT_FLOOR = 1e-12
+
+
+@dataclass(frozen=True)
+class RunCalibration:
+    """The run threshold rule as fitted on R leave-one-run-out statistics (docs/method.md §6.3).
+
+    rule: "conformal" or "parametric". nominal: the false-alarm rate asked for. rate: the rate
+    the rule delivers to a new exchangeable normal run: guaranteed at most k / (R + 1)
+    (conformal) or, under the stated assumption, equal to the nominal (parametric). n_runs: R.
+    k: the conformal rank (0 for parametric). level: U*, the predictive probability level each
+    statistic's threshold sits at. correlation: Pearson correlation of the log leave-one-out
+    statistics (the parametric rule's Gaussian copula; NaN with one statistic). normality_p:
+    Shapiro-Wilk p-value of each statistic's log leave-one-out values (the parametric
+    assumption, checked; NaN where it cannot be computed). thresholds: one per statistic, the
+    margin included. margin: the explicit factor on the thresholds (1 = none).
+    runs_for_guarantee: the fewest training runs a conformal guarantee at the nominal rate needs.
     """
-    loo = np.asarray(loo, dtype=np.float64)
-    R = loo.size
-    logs = np.log(np.maximum(loo, 1e-12))
-    m, sd = logs.mean(), logs.std(ddof=1)
-    bound = float(np.exp(m + stats.t.ppf(1.0 - false_alarm_rate, R - 1) * sd * np.sqrt(1 + 1 / R)))
-    return max(bound, margin * float(loo.max()))
+
+    rule: str
+    nominal: float
+    rate: float
+    n_runs: int
+    k: int
+    level: float
+    correlation: float
+    normality_p: tuple[float, ...]
+    thresholds: tuple[float, ...]
+    margin: float
+    runs_for_guarantee: int
+
+    def as_dict(self) -> dict[str, Any]:
+        """A JSON-ready dict (the model file's `calibration` header entry)."""
+        return {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(self).items()}
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> RunCalibration:
+        """Inverse of `as_dict`; KeyError / TypeError where an entry is missing or wrong."""
+        kw = {f.name: d[f.name] for f in fields(cls)}
+        kw["normality_p"] = tuple(float(x) for x in kw["normality_p"])
+        kw["thresholds"] = tuple(float(x) for x in kw["thresholds"])
+        return cls(**kw)
+
+
+def conformal_runs_needed(false_alarm_rate: float) -> int:
+    """Fewest training runs R for which a rank rule can promise `false_alarm_rate`: the
+    smallest R with floor(rate (R + 1)) >= 1, i.e. 1 / (R + 1) <= rate (19 for 5 %)."""
+    return max(math.ceil(1.0 / false_alarm_rate - 1e-9) - 1, 1)
+
+
+def _conformal_k(false_alarm_rate: float, n_runs: int) -> int:
+    """Largest k with k / (R + 1) <= rate (0: no rank rule reaches the rate)."""
+    return math.floor(false_alarm_rate * (n_runs + 1) + 1e-9)
+
+
+def _predictive_u(logs: np.ndarray, ref: np.ndarray) -> np.ndarray:
+    """Predictive probability F_t((x - m) / (s sqrt(1 + 1/n)); n - 1) of values against `ref`.
+
+    logs: (...,) log statistics; ref: (n,) log statistics of the reference runs. Uniform for a
+    new value when the n + 1 values are iid normal, whatever n.
+    """
+    n = ref.size
+    m, s = ref.mean(), max(float(ref.std(ddof=1)), 1e-12)
+    return stats.t.cdf((logs - m) / (s * math.sqrt(1.0 + 1.0 / n)), n - 1)
+
+
+def _level_to_thresholds(logs: np.ndarray, level: float, margin: float) -> tuple[float, ...]:
+    """Per-statistic thresholds where the predictive probability of `_predictive_u` is `level`.
+
+    logs: (R, S) log leave-one-out statistics.
+    """
+    R = logs.shape[0]
+    q = stats.t.ppf(level, R - 1) * math.sqrt(1.0 + 1.0 / R)
+    out = []
+    for k in range(logs.shape[1]):
+        m, s = logs[:, k].mean(), max(float(logs[:, k].std(ddof=1)), 1e-12)
+        out.append(margin * float(np.exp(m + q * s)))
+    return tuple(out)
+
+
+def _copula_level(rate: float, rho: float, n_stats: int) -> float:
+    """Level U* with P(max_k U_k > U*) = rate for S uniform U_k with a Gaussian copula.
+
+    S = 1: 1 - rate. S = 2 with correlation rho: P(max(Z1, Z2) > q) = 1 - Phi(q) + 2 T(q, a),
+    a = sqrt((1 - rho) / (1 + rho)) (Owen's T; exact), solved for q; U* = Phi(q).
+    """
+    if n_stats == 1:
+        return 1.0 - rate
+    if n_stats != 2:
+        raise ValueError(f"the parametric run rule combines 1 or 2 statistics, got {n_stats}")
+    rho = float(np.clip(rho, -0.999, 0.999))
+    a = math.sqrt((1.0 - rho) / (1.0 + rho))
+
+    def excess(q: float) -> float:
+        return float(special.ndtr(-q) + 2.0 * special.owens_t(q, a)) - rate
+
+    q = optimize.brentq(excess, 0.0, 40.0, xtol=1e-14)
+    return float(special.ndtr(q))
+
+
+def _conformal_level(logs: np.ndarray, k: int) -> float:
+    """U*: the k-th largest of the runs' combined scores max_s U_s, each run's U_s taken
+    against the other runs (the jackknife, as a new run is taken against all R). logs: (R, S)."""
+    R = logs.shape[0]
+    total, squares = logs.sum(0), (logs * logs).sum(0)
+    m = (total - logs) / (R - 1)  # (R, S) mean of the others
+    var = ((squares - logs * logs) - (R - 1) * m * m) / (R - 2)
+    s = np.sqrt(np.maximum(var, 1e-24))
+    z = (logs - m) / (s * math.sqrt(1.0 + 1.0 / (R - 1)))
+    combined = stats.t.cdf(z, R - 2).max(1)
+    return float(np.sort(combined)[::-1][k - 1])
+
+
+def _normality(logs: np.ndarray) -> tuple[float, ...]:
+    """Shapiro-Wilk p-value of each column of logs (R, S); NaN where constant or R < 3."""
+    out = []
+    for col in logs.T:
+        ok = col.size >= 3 and float(np.ptp(col)) > 0
+        out.append(float(stats.shapiro(col).pvalue) if ok else float("nan"))
+    return tuple(out)
+
+
+def calibrate_runs(
+    loo: np.ndarray, false_alarm_rate: float, *, rule: str = "auto", margin: float = 1.0
+) -> RunCalibration:
+    """The run threshold rule from leave-one-run-out statistics (docs/method.md §6.3).
+
+    loo: (R,) or (R, S) run statistics (S <= 2: window, whole run), each run scored by a model
+    without it. A new run is flagged when any statistic exceeds its threshold.
+    - conformal: rank among the leave-one-out values; rate <= k / (R + 1), k = floor(rate (R+1)),
+      so it needs R >= `conformal_runs_needed(rate)` (19 for 5 %). One statistic: the k-th
+      largest value. Two: each statistic mapped to its predictive probability U against the
+      other runs, combined as max_s U_s, the threshold at the k-th largest combined score.
+    - parametric: log statistics normal (checked: Shapiro-Wilk, recorded), joined by a
+      Gaussian copula with their sample correlation; each statistic at the predictive level U*
+      with P(any exceeds) = rate (Student t predictive bound: estimated mean and sd).
+    - auto: conformal where R allows the rate, else parametric.
+    margin: an explicit factor on the thresholds (1 = none; > 1 lowers the rate below `rate`).
+    Raises TrainingDataError for R < 3, an unknown rule, or conformal with too few runs.
+    """
+    x = np.asarray(loo, dtype=np.float64)
+    logs = np.log(np.maximum(x.reshape(x.shape[0], -1), _STAT_FLOOR))
+    R, S = logs.shape
+    needed = conformal_runs_needed(false_alarm_rate)
+    chosen = _choose_rule(rule, R, needed, false_alarm_rate)
+    rho = float(np.corrcoef(logs.T)[0, 1]) if S == 2 and np.ptp(logs, 0).min() > 0 else 0.0
+    k = _conformal_k(false_alarm_rate, R) if chosen == "conformal" else 0
+    if chosen == "conformal" and S == 1:
+        thresholds = (margin * float(np.sort(x.ravel())[::-1][k - 1]),)
+        level = float(_predictive_u(np.log(max(thresholds[0] / margin, _STAT_FLOOR)), logs[:, 0]))
+    else:
+        level = (
+            _conformal_level(logs, k)
+            if chosen == "conformal"
+            else _copula_level(false_alarm_rate, rho, S)
+        )
+        thresholds = _level_to_thresholds(logs, level, margin)
+    return RunCalibration(
+        rule=chosen,
+        nominal=float(false_alarm_rate),
+        rate=k / (R + 1) if chosen == "conformal" else float(false_alarm_rate),
+        n_runs=R,
+        k=k,
+        level=level,
+        correlation=rho if S == 2 else float("nan"),
+        normality_p=_normality(logs),
+        thresholds=thresholds,
+        margin=float(margin),
+        runs_for_guarantee=needed,
+    )
+
+
+def _choose_rule(rule: str, n_runs: int, needed: int, rate: float) -> str:
+    """The rule `calibrate_runs` applies; TrainingDataError where it cannot."""
+    if rule not in RUN_RULES:
+        raise TrainingDataError(f"run_rule {rule!r}: expected one of {', '.join(RUN_RULES)}")
+    if n_runs < 3:
+        raise TrainingDataError(f"the run threshold needs >= 3 leave-one-out runs, got {n_runs}")
+    if rule == "conformal" and n_runs < needed:
+        raise TrainingDataError(
+            f"a conformal run threshold at false_alarm_rate {rate:g} needs at least {needed} "
+            f"training runs (1 / (R + 1) <= rate), got {n_runs}; use run_rule 'parametric' or "
+            "'auto', or fit on more runs"
+        )
+    if rule == "auto":
+        return "conformal" if n_runs >= needed else "parametric"
+    return rule
+
+
+def threshold_from_loo(loo: np.ndarray, false_alarm_rate: float, margin: float = 1.0) -> float:
+    """The run threshold of one statistic from its leave-one-run-out values (R,).
+
+    `calibrate_runs` with rule "auto" on one statistic: the k-th largest value where R allows
+    the rate, else the log-normal predictive (1 - rate) bound; times `margin` (1 = none).
+    """
+    return calibrate_runs(np.asarray(loo)[:, None], false_alarm_rate, margin=margin).thresholds[0]
+
+
+# -- measuring what is delivered (the calibration study) ----------------------------------------
+
+
+def clopper_pearson(k: int, n: int, confidence: float = 0.95) -> tuple[float, float]:
+    """Exact (Clopper-Pearson) two-sided interval of a binomial rate from k of n."""
+    a = 1.0 - confidence
+    lo = float(stats.beta.ppf(a / 2, k, n - k + 1)) if k > 0 else 0.0
+    hi = float(stats.beta.ppf(1 - a / 2, k + 1, n - k)) if k < n else 1.0
+    return lo, hi
+
+
+def exceedances(group_score: np.ndarray, alphas: Sequence[float], beta: float) -> np.ndarray:
+    """(A, G) counts of known (sample, group) pairs with tail probability p < alpha.
+
+    group_score: (N, G) sample scores log(p) / log(beta), NaN = unknown. p < alpha exactly when
+    score > log(alpha) / log(beta), so one fit at beta measures every alpha.
+    """
+    sc = np.nan_to_num(group_score, nan=-np.inf)
+    return np.stack([(sc > math.log(a) / math.log(beta)).sum(0) for a in alphas])

@@ -9,8 +9,8 @@ state ends in `_`). Fitting (paper section III, docs/method.md §2, §4-6):
 3. project every training sample onto the curve, group by group, and keep the local residual
    distribution around the curve (per-run cell sums);
 4. calibrate the run decision by leave-one-run-out: refit without run r, score r against that
-   model and the residual distribution of the other runs, and set the threshold at the stated
-   false-alarm rate (`calibration.threshold_from_loo`).
+   model and the residual distribution of the other runs about it, and set the thresholds by
+   one rule with a stated rate (`calibration.calibrate_runs`: conformal or parametric).
 
 The maths lives in pure modules of `trajcheck.eval.detect` (`curve`, `projection`,
 `local_stats`, `calibration`, `alignment`); scoring is `scoring.score_frame`; model files are
@@ -31,15 +31,25 @@ import pandas as pd
 import torch
 
 from trajcheck.eval.detect.alignment import register_offset
-from trajcheck.eval.detect.calibration import threshold_from_loo
+from trajcheck.eval.detect.calibration import (
+    RUN_RULES,
+    RunCalibration,
+    calibrate_runs,
+    run_mean_statistic,
+    run_statistic,
+)
 from trajcheck.eval.detect.curve import GridCurve, sample_curve
 from trajcheck.eval.detect.groups import channel_groups, is_channel
 from trajcheck.eval.detect.local_stats import (
+    TAIL_KNOTS,
     CellSums,
     LocalStats,
+    calibrated_score,
     cell_sums,
     hotelling_quantile,
     local_stats,
+    tail_counts,
+    tail_table,
 )
 from trajcheck.eval.detect.projection import project
 from trajcheck.eval.detect.scoring import ScoringModel, score_frame, score_run
@@ -81,12 +91,22 @@ class Detector:
       n_grid: coarse grid points of the projection window.
       curve_dt: node spacing of the stored curve. stats_dt: cell size of the residual statistics.
       bandwidth_s: half-width of the window of the local residual distribution.
-      shrinkage: weight of the diagonal in the covariance shrinkage (0 = none).
+      shrinkage: intensity of shrinking the run-to-run correlations towards 0: "auto"
+        (estimated from the data per node, Schafer-Strimmer) or a fixed value in [0, 1].
       floor_fraction: variance floor per channel, as a fraction of its overall residual sd.
       sample_alpha: per-sample tail probability beta of the predictive quantile.
+      sample_calibration: "loo" (the sample p-values mapped through the share of the training
+        runs' leave-one-out samples that were as extreme, per group) or "model" (the F law
+        as it is). docs/method.md §5.5.
       min_runs: least contributing runs for a judgement ("auto" = max(d + 2, ceil(R / 2))).
       false_alarm_rate: share of normal runs the run rule may flag.
-      loo_margin: the threshold is at least this times the largest LOO statistic.
+      run_rule: "conformal" (rank among the leave-one-out statistics, rate guaranteed
+        <= k / (R + 1); needs R >= 1 / rate - 1 runs), "parametric" (log-normal statistics,
+        Gaussian copula: rate as stated under that assumption) or "auto" (conformal where R
+        allows the rate, else parametric). See `calibration.calibrate_runs`.
+      loo_margin: an explicit factor on both run thresholds, 1 (default) = none. Kept for
+        recipes and old model files; a value > 1 makes the rule stricter than stated (the
+        delivered rate is then below `false_alarm_rate`; the model file records it).
       smooth_s: window of the run statistic. cap: cap of a sample's score inside it.
       min_known_fraction: a run with fewer known samples and no alarm is "unknown".
       device: torch device for fitting and scoring (None = CUDA when available, else CPU).
@@ -110,13 +130,15 @@ class Detector:
         # the local residual distribution and the sample score
         stats_dt: float = 0.01,
         bandwidth_s: float = 0.05,
-        shrinkage: float = 0.1,
+        shrinkage: float | str = "auto",
         floor_fraction: float = 0.1,
         sample_alpha: float = 0.01,
+        sample_calibration: str = "loo",
         min_runs: str | int = "auto",
         # the run decision and its calibration
         false_alarm_rate: float = 0.05,
-        loo_margin: float = 1.5,
+        run_rule: str = "auto",
+        loo_margin: float = 1.0,
         smooth_s: float = 0.2,
         cap: float = 10.0,
         min_known_fraction: float = 0.5,
@@ -138,8 +160,10 @@ class Detector:
         self.shrinkage = shrinkage
         self.floor_fraction = floor_fraction
         self.sample_alpha = sample_alpha
+        self.sample_calibration = sample_calibration
         self.min_runs = min_runs
         self.false_alarm_rate = false_alarm_rate
+        self.run_rule = run_rule
         self.loo_margin = loo_margin
         self.smooth_s = smooth_s
         self.cap = cap
@@ -165,8 +189,10 @@ class Detector:
         "shrinkage",
         "floor_fraction",
         "sample_alpha",
+        "sample_calibration",
         "min_runs",
         "false_alarm_rate",
+        "run_rule",
         "loo_margin",
         "smooth_s",
         "cap",
@@ -225,6 +251,7 @@ class Detector:
         """
         frames = _as_runs(runs)
         _check_run_count(len(frames))
+        self._check_options()
         chosen = _choose_channels(frames, channels)
         data = [_run_arrays(rid, df, chosen) for rid, df in frames]
         mean, scale = _standardisation(data)
@@ -247,6 +274,27 @@ class Detector:
         self._calibrate(data, sums, layout.d)
         self.rebuild()
         return self
+
+    def _check_options(self) -> None:
+        """TrainingDataError naming the option where a choice of the method is not one."""
+        if self.run_rule not in RUN_RULES:
+            raise TrainingDataError(
+                f"run_rule {self.run_rule!r}: expected one of {', '.join(RUN_RULES)}"
+            )
+        if self.sample_calibration not in ("loo", "model"):
+            raise TrainingDataError(
+                f"sample_calibration {self.sample_calibration!r}: expected 'loo' or 'model'"
+            )
+        if self.shrinkage != "auto" and not (
+            isinstance(self.shrinkage, int | float) and 0.0 <= self.shrinkage <= 1.0
+        ):
+            raise TrainingDataError(
+                f"shrinkage {self.shrinkage!r}: expected 'auto' or a number in [0, 1]"
+            )
+        if not (isinstance(self.loo_margin, int | float) and self.loo_margin >= 1.0):
+            raise TrainingDataError(
+                f"loo_margin {self.loo_margin!r}: expected a number >= 1 (1 = no margin)"
+            )
 
     def _record_inputs(
         self,
@@ -344,24 +392,25 @@ class Detector:
         """Fit step 4: the predictive quantile table and the run thresholds from leave-one-run-out
         statistics (docs/method.md §5.5, §6). d: the largest group's size.
 
-        Sets quantile_ (n_runs + 1, d + 1), loo_statistics_ (R, 2), thresholds_ (2,): the
-        window and whole-run statistics, each at half the false-alarm rate (Bonferroni), and
-        threshold_ = 1.0 (run statistics are reported over their thresholds).
+        Sets quantile_ (n_runs + 1, d + 1; the Hotelling table of the figures), loo_statistics_
+        (R, 2), calibration_ (the rule, its nominal and delivered rate), thresholds_ (2,): the
+        window and whole-run thresholds of that one rule, and threshold_ = 1.0 (run statistics
+        are reported over their thresholds).
         """
         self.quantile_ = torch.as_tensor(
             hotelling_quantile(
                 np.arange(self.n_runs_ + 1)[:, None], np.arange(d + 1)[None, :], self.sample_alpha
             )
         )
-        self.loo_statistics_ = self._leave_one_out(data, self.offsets_, self.scales_, sums)
-        self.thresholds_ = np.array(
-            [
-                threshold_from_loo(
-                    self.loo_statistics_[:, k], self.false_alarm_rate / 2, self.loo_margin
-                )
-                for k in range(2)
-            ]
+        self.loo_statistics_, tail = self._leave_one_out(data, self.offsets_, self.scales_, sums)
+        self.stats_ = self.stats_.with_tail(torch.as_tensor(tail))
+        self.calibration_: RunCalibration = calibrate_runs(
+            self.loo_statistics_,
+            self.false_alarm_rate,
+            rule=self.run_rule,
+            margin=self.loo_margin,
         )
+        self.thresholds_ = np.asarray(self.calibration_.thresholds, dtype=np.float64)
         self.threshold_ = 1.0
 
     def _projection_scale(
@@ -410,14 +459,31 @@ class Detector:
         var = (ww * e0 * e0).sum(0) / tot - m * m
         return (self.floor_fraction**2 * var.clamp(min=0.0)).clamp(min=_ABS_FLOOR)
 
-    def _local_stats(self, sums: CellSums, exclude: int | None) -> Any:
+    def _local_stats(
+        self, sums: CellSums, exclude: int | None, shift: torch.Tensor | None = None
+    ) -> LocalStats:
         return local_stats(
             sums,
             bandwidth_s=self.bandwidth_s,
             shrinkage=self.shrinkage,
             floor=self.floor_,
             exclude=exclude,
+            shift=shift,
         )
+
+    def _curve_shift(self, curve: GridCurve, sums: CellSums) -> torch.Tensor:
+        """(K, G, d) full curve minus `curve` at the statistics nodes, per group member.
+
+        A training residual about the full curve plus this is its residual about `curve`
+        (same projected time; docs/method.md §6.2), so the other runs' statistics can be taken
+        about a leave-one-out curve without projecting them again.
+        """
+        K = sums.e1.shape[1]
+        s = torch.as_tensor(sums.s0 + sums.h * np.arange(K), dtype=torch.float64)
+        full = self.curve_.to("cpu").evaluate(s)[0]
+        other = curve.to("cpu").evaluate(s)[0]
+        delta = (full - other)[:, self.columns_.cpu()]  # (K, G, d)
+        return torch.where(self.mask_.cpu()[None], delta, torch.zeros_like(delta))
 
     def _project(
         self, model: ScoringModel, tm: torch.Tensor, y: torch.Tensor
@@ -435,40 +501,72 @@ class Detector:
             n_grid=model.n_grid,
         )
 
+    def _loo_model(
+        self,
+        r: int,
+        data: list[tuple[np.ndarray, np.ndarray]],
+        offsets: np.ndarray,
+        scales: np.ndarray,
+        sums: CellSums,
+    ) -> ScoringModel:
+        """The scoring model without run r (docs/method.md §6.2): the curve refitted on the
+        other runs, mapped onto the full model's time axis, and the other runs' residual
+        statistics alone (their cell sums), taken about that curve (`_curve_shift`)."""
+        keep = [j for j in range(len(data)) if j != r]
+        # The left-out fits reuse the full fit's per-channel rho: the smoothing is a property
+        # of the channel, and choosing it again per fold would cost most of the fit.
+        res = self._fit_curve([data[j] for j in keep], rho=self.rho_)
+        off_l = np.asarray(torch.as_tensor(res.offsets_).cpu(), dtype=np.float64)
+        sc_l = np.asarray(torch.as_tensor(res.scales_).cpu(), dtype=np.float64)
+        # The refit has its own time axis; map it onto the full model's by the other
+        # runs' registrations: full = a * loo + b.
+        a = float(np.mean(scales[keep] / sc_l))
+        b = float(np.mean(offsets[keep] - a * off_l))
+        lo, hi = self.support_
+        curve = sample_curve(
+            _MappedSpline(res.spline, a, b),
+            lo,
+            hi,
+            self.curve_dt,
+            mean=self.mean_,
+            scale=self.scale_,
+        )
+        stats = self._local_stats(sums, r, self._curve_shift(curve, sums))
+        return self._scoring_model(curve, stats)
+
     def _leave_one_out(
         self,
         data: list[tuple[np.ndarray, np.ndarray]],
         offsets: np.ndarray,
         scales: np.ndarray,
         sums: CellSums,
-    ) -> np.ndarray:
-        """(R, 2) run statistics (window, whole-run) of each run scored without it."""
-        out = np.empty((len(data), 2))
-        for r in range(len(data)):
-            keep = [j for j in range(len(data)) if j != r]
-            # The left-out fits reuse the full fit's per-channel rho: the smoothing is a property
-            # of the channel, and choosing it again per fold would cost most of the fit.
-            res = self._fit_curve([data[j] for j in keep], rho=self.rho_)
-            off_l = np.asarray(torch.as_tensor(res.offsets_).cpu(), dtype=np.float64)
-            sc_l = np.asarray(torch.as_tensor(res.scales_).cpu(), dtype=np.float64)
-            # The refit has its own time axis; map it onto the full model's by the other
-            # runs' registrations: full = a * loo + b.
-            a = float(np.mean(scales[keep] / sc_l))
-            b = float(np.mean(offsets[keep] - a * off_l))
-            lo, hi = self.support_
-            curve = sample_curve(
-                _MappedSpline(res.spline, a, b),
-                lo,
-                hi,
-                self.curve_dt,
-                mean=self.mean_,
-                scale=self.scale_,
-            )
-            model = self._scoring_model(curve, self._local_stats(sums, r))
-            t, y = data[r]
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """(R, 2) run statistics (window, whole-run) of each run scored without it, and the
+        (G, J) sample tail table of all runs' leave-one-out scores (docs/method.md §5.5, §6.2).
+
+        With sample_calibration "loo", run r's sample scores go through the tail table of the
+        other runs' leave-one-out scores before its run statistics are taken (the same step a
+        new run takes through the table of all R); with "model" the table is the identity.
+        """
+        scored = []
+        for r, (t, y) in enumerate(data):
+            model = self._loo_model(r, data, offsets, scales, sums)
             rs = score_run(model, torch.tensor(t).to(model.mean.device), torch.tensor(y))
-            out[r] = rs.statistic, rs.statistic_run
-        return out
+            scored.append(rs.group_score)
+        counts = [tail_counts(sc, self.sample_alpha) for sc in scored]
+        total_c = sum(c for c, _ in counts)
+        total_n = sum(n for _, n in counts)
+        loo = self.sample_calibration == "loo"
+        out = np.empty((len(data), 2))
+        for r, ((t, _), sc) in enumerate(zip(data, scored, strict=True)):
+            if loo:
+                table = tail_table(total_c - counts[r][0], total_n - counts[r][1])
+                sc = calibrated_score(sc, table, self.sample_alpha)
+            window = run_statistic(t, sc, window_s=self.smooth_s, cap=self.cap).value
+            out[r] = window, run_mean_statistic(sc, cap=self.cap)[0]
+        G = scored[0].shape[1]
+        tail = tail_table(total_c, total_n) if loo else np.log(np.tile(TAIL_KNOTS, (G, 1)))
+        return out, tail
 
     def _scoring_model(self, curve: GridCurve, stats: LocalStats | None) -> ScoringModel:
         dev = self._device()

@@ -1,23 +1,34 @@
-"""The local residual distribution around the model curve (docs/method.md §5.4).
+"""The local residual distribution around the model curve (docs/method.md §5.4, §5.5).
 
 Every training sample is projected once; its residual e = alpha - r(s) lands in a cell of a
 uniform grid of model time s. Per run, per cell and per group we keep sufficient statistics
 (weights, sums, pairwise sums of products, with pairwise presence so that missing channels are
 handled exactly); a window of +-bandwidth around a node is then a difference of cumulative sums
-(the "sorted prefix sums" of docs/method.md §5.4, on a grid so that scoring is one lookup per
-sample). Keeping them per run makes leave-one-run-out a subtraction and lets us count the runs that
-actually contribute to each window.
+(on a grid, so that scoring is one lookup per sample). Keeping them per run makes
+leave-one-run-out a subtraction and gives each run's own window mean.
 
-Degenerate covariances (all runs agree, joint limits, d >= runs) are guarded by shrinkage towards
-the diagonal and a variance floor per channel. The sample threshold is the predictive (Hotelling)
-quantile `(n+1)(n-1)d / (n(n-d)) F_{d,n-d}(1-beta)` with n the contributing runs (eq. 23 with
-the correction of docs/method.md §5.5 and §3: the plain chi-square is badly miscalibrated for
-~10 runs).
+What varies (docs/method.md §5.5): a run's residual near a node is its own offset b_r (run to
+run) plus within-run scatter. From the per-run window means (n runs, n - 1 degrees of freedom)
+we estimate the run-to-run covariance B, shrunk towards its diagonal with an intensity estimated
+from the data (Schafer-Strimmer's Ledoit-Wolf-type estimate); from the scatter about each run's
+own mean the within-run covariance W (many degrees of freedom). A new run's sample deviates from
+the estimated mean by (1 + 1/n) B + W, the predictive covariance; its Wishart degrees of freedom
+are approximated by the Nel-van der Merwe (multivariate Satterthwaite) formula, and the tail
+probability of the squared Mahalanobis distance is that of Hotelling's T^2 with those degrees of
+freedom (an F law). The covariance is made positive definite (eigenvalues clipped at the variance
+floor), so a distance is never negative.
+
+The F law assumes Gaussian run offsets; gait runs are not (late in a walk a few runs end in
+another posture). So the tail is checked against the training runs themselves: every training
+run, scored leave-one-out, gives per group the share of its samples below each tail
+probability; `tail_table` turns these shares into a monotone map from the model's p to the
+share of leave-one-out samples that were at least as extreme (a rank, as conformal p-values
+are), and `calibrated_score` applies it (docs/method.md §5.5).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import torch
@@ -26,13 +37,26 @@ from scipy import special, stats
 #: Samples binned per step (bounds the temporaries at a few tens of MB).
 _CHUNK = 20_000
 
+#: A distance below -this (rounding aside) is not a distance: its score is unknown, not 0.
+_NEGATIVE_D2 = 1e-9
+
+#: Tail probabilities at which the leave-one-out tail table is kept: 8 per decade, 1 .. 1e-6.
+TAIL_KNOTS = 10.0 ** (-np.arange(49) / 8.0)
+
 __all__ = [
+    "TAIL_KNOTS",
     "CellSums",
     "LocalStats",
+    "calibrated_score",
     "cell_sums",
     "hotelling_quantile",
     "local_stats",
+    "predictive_quantile",
     "predictive_score",
+    "shrinkage_intensity",
+    "tail_counts",
+    "tail_table",
+    "wishart_dof",
 ]
 
 
@@ -54,11 +78,16 @@ class CellSums:
 
 @dataclass(frozen=True)
 class LocalStats:
-    """Residual distribution at each grid node, per group.
+    """Predictive residual distribution at each grid node, per group (docs/method.md §5.5).
 
-    s0, h: first node and spacing, seconds. mean: (K, G, d). cov: (K, G, d, d) after shrinkage
-    and floors. precision: (K, G, d, d) its inverse. n_runs: (K, G) runs with samples in the
-    window. n_total: runs the statistics were built from.
+    s0, h: first node and spacing, seconds. mean: (K, G, d) mean of the runs' window means.
+    cov: (K, G, d, d) predictive covariance (1 + 1/n) B + W, positive definite, floored.
+    precision: (K, G, d, d) its inverse. n_runs: (K, G) runs with samples in the window.
+    n_total: runs the statistics were built from. dof: (K, G) effective Wishart degrees of
+    freedom of cov (Nel-van der Merwe); dof_channel: (K, G, d) each channel's own (Satterthwaite);
+    shrinkage: (K, G) the correlation shrinkage intensity of B used at each node. tail: (G, J)
+    log of the calibrated tail probability at each of TAIL_KNOTS (`tail_table`; log TAIL_KNOTS
+    = the model's p unchanged).
     """
 
     s0: float
@@ -68,6 +97,10 @@ class LocalStats:
     precision: torch.Tensor
     n_runs: torch.Tensor
     n_total: int
+    dof: torch.Tensor
+    dof_channel: torch.Tensor
+    shrinkage: torch.Tensor
+    tail: torch.Tensor
 
     def to(self, device: torch.device | str | None) -> LocalStats:
         """The same statistics with their tensors on `device`."""
@@ -79,7 +112,15 @@ class LocalStats:
             self.precision.to(device),
             self.n_runs.to(device),
             self.n_total,
+            self.dof.to(device),
+            self.dof_channel.to(device),
+            self.shrinkage.to(device),
+            self.tail.to(device),
         )
+
+    def with_tail(self, tail: torch.Tensor) -> LocalStats:
+        """The same statistics with the tail table `tail` (G, J) (`tail_table`)."""
+        return replace(self, tail=tail.to(self.mean.device))
 
     def node(self, s: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Nearest node index of model times `s` (any shape) and whether s is on the grid."""
@@ -148,50 +189,182 @@ def _window(x: torch.Tensor, half: int) -> torch.Tensor:
     return cs[hi.clamp(max=K)] - cs[lo.clamp(min=0)]
 
 
+@dataclass(frozen=True)
+class _RunMoments:
+    """Window moments of the kept runs at every node (docs/method.md §5.4).
+
+    means: (R', K, G, d) each run's window mean (0 where absent); present: (R', K, G, d) run has
+    the channel in the window; within: (K, G, d, d) pooled within-run covariance; within_dof:
+    (K, G) its degrees of freedom (occupied cells per run minus one, summed); n_runs: (K, G).
+    """
+
+    means: torch.Tensor
+    present: torch.Tensor
+    within: torch.Tensor
+    within_dof: torch.Tensor
+    n_runs: torch.Tensor
+
+
+def _run_moments(sums: CellSums, keep: torch.Tensor, half: int) -> _RunMoments:
+    """Per-run window means and the pooled within-run covariance of the runs in `keep`."""
+    K, G, d = sums.e1.shape[1:]
+    means, present = [], []
+    scatter = torch.zeros(K, G, d, d, dtype=torch.float64)
+    pair_w = torch.zeros(K, G, d, d, dtype=torch.float64)
+    within_dof = torch.zeros(K, G, dtype=torch.float64)
+    n_runs = torch.zeros(K, G, dtype=torch.long)
+    for r in torch.nonzero(keep).flatten().tolist():
+        w = _window(sums.w[r], half)  # (K, G, d, d)
+        e1 = _window(sums.e1[r], half)
+        e2 = _window(sums.e2[r], half)
+        wd = torch.diagonal(w, dim1=-2, dim2=-1)  # (K, G, d)
+        m = torch.where(wd > 0, e1 / wd.clamp(min=1e-300), torch.zeros_like(e1))
+        scatter += e2 - w * m[..., :, None] * m[..., None, :]
+        pair_w += w
+        cells = _window((sums.w[r].diagonal(dim1=-2, dim2=-1).amax(-1) > 0).double(), half)
+        within_dof += (cells - 1).clamp(min=0)
+        n_runs += (cells > 0).long()
+        means.append(m)
+        present.append(wd > 0)
+    within = torch.where(pair_w > 0, scatter / pair_w.clamp(min=1e-300), torch.zeros_like(scatter))
+    return _RunMoments(
+        torch.stack(means) if means else torch.zeros(0, K, G, d, dtype=torch.float64),
+        torch.stack(present) if present else torch.zeros(0, K, G, d, dtype=torch.bool),
+        within,
+        within_dof,
+        n_runs,
+    )
+
+
+def _between(means: torch.Tensor, present: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Mean (K, G, d) of the run means and their covariance B (K, G, d, d), pairwise present.
+
+    means, present: (R, K, G, d). B_ab = sum over runs with a and b of (m_a - mu_a)(m_b - mu_b),
+    over (n_ab - 1); 0 where fewer than 2 runs have both.
+    """
+    p = present.double()
+    n_a = p.sum(0)
+    mu = (means * p).sum(0) / n_a.clamp(min=1)
+    dev = (means - mu) * p
+    n_ab = torch.einsum("rkga,rkgb->kgab", p, p)
+    cross = torch.einsum("rkga,rkgb->kgab", dev, dev)
+    B = torch.where(n_ab > 1, cross / (n_ab - 1).clamp(min=1), torch.zeros_like(cross))
+    return mu, B
+
+
+def shrinkage_intensity(
+    means: torch.Tensor, present: torch.Tensor, mu: torch.Tensor
+) -> torch.Tensor:
+    """(K, G) data-driven intensity lambda of shrinking B's correlations towards 0.
+
+    Schafer & Strimmer (2005), target "D" (diagonal, variances kept), the Ledoit-Wolf-type
+    estimate lambda = sum_{a != b} Var(r_ab) / sum_{a != b} r_ab^2 with
+    Var(r_ab) = n / (n - 1)^3 sum_r (w_rab - mean w_ab)^2 over the n runs with both channels,
+    w_rab = x_ra x_rb of the standardised run means; clipped to [0, 1]; 0 where d = 1.
+    means, present: (R, K, G, d); mu: (K, G, d).
+    """
+    p = present.double()
+    n_a = p.sum(0)
+    dev = (means - mu) * p
+    sd = ((dev * dev).sum(0) / (n_a - 1).clamp(min=1)).sqrt()
+    x = torch.where(sd > 0, dev / sd.clamp(min=1e-300), torch.zeros_like(dev))
+    w = x[..., :, None] * x[..., None, :]  # (R, K, G, d, d)
+    n_ab = torch.einsum("rkga,rkgb->kgab", p, p)
+    w_mean = w.sum(0) / n_ab.clamp(min=1)
+    w_ss = (w * w).sum(0) - n_ab * w_mean * w_mean
+    ok = n_ab > 2
+    var_r = torch.where(ok, n_ab / (n_ab - 1).clamp(min=1) ** 3 * w_ss, torch.zeros_like(w_ss))
+    r = torch.where(ok, n_ab / (n_ab - 1).clamp(min=1) * w_mean, torch.zeros_like(w_mean))
+    off = 1.0 - torch.eye(means.shape[-1], dtype=torch.float64)
+    num = (var_r * off).sum((-2, -1))
+    den = (r * r * off).sum((-2, -1))
+    lam = torch.where(den > 0, num / den.clamp(min=1e-300), torch.ones_like(num))
+    return lam.clamp(0.0, 1.0)
+
+
+def wishart_dof(parts: list[tuple[torch.Tensor, torch.Tensor]]) -> torch.Tensor:
+    """Effective Wishart degrees of freedom of a sum of independent Wishart-like estimates.
+
+    parts: (V_i (..., d, d), nu_i (...)) with V_i the i-th term of the sum and nu_i its degrees
+    of freedom. Nel & van der Merwe (1986): nu = (tr V^2 + (tr V)^2) /
+    sum_i (tr V_i^2 + (tr V_i)^2) / nu_i, V = sum_i V_i; for d = 1 this is Satterthwaite's
+    (sum v_i)^2 / sum v_i^2 / nu_i. Terms with nu_i <= 0 must be zero matrices.
+    """
+
+    def tr_terms(v: torch.Tensor) -> torch.Tensor:
+        tr = torch.diagonal(v, dim1=-2, dim2=-1).sum(-1)
+        return (v * v.transpose(-1, -2)).sum((-2, -1)) + tr * tr
+
+    total = sum(v for v, _ in parts)
+    den = sum(tr_terms(v) / nu.clamp(min=1e-300) for v, nu in parts)
+    return torch.where(den > 0, tr_terms(total) / den.clamp(min=1e-300), torch.zeros_like(den))
+
+
+def _positive_definite(cov: torch.Tensor, floor: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Covariance (K, G, d, d) made positive definite, its variances floored; and its inverse.
+
+    Eigenvalues are clipped at the group's smallest variance floor (pairwise-present moments
+    can be indefinite), then each variance is raised to its channel's floor (G, d) keeping the
+    correlations, so no direction and no channel is tighter than the floor.
+    """
+    vals, vecs = torch.linalg.eigh(cov)
+    vals = torch.maximum(vals, floor.amin(-1)[None, :, None])
+    cov = (vecs * vals[..., None, :]) @ vecs.transpose(-1, -2)
+    cov = 0.5 * (cov + cov.transpose(-1, -2))
+    sd_raw = torch.diagonal(cov, dim1=-2, dim2=-1).sqrt()
+    sd = torch.maximum(sd_raw, floor[None].sqrt())
+    corr = cov / (sd_raw[..., :, None] * sd_raw[..., None, :])
+    cov = corr * sd[..., :, None] * sd[..., None, :]
+    return cov, torch.linalg.inv(cov)
+
+
 def local_stats(
     sums: CellSums,
     *,
     bandwidth_s: float,
-    shrinkage: float,
+    shrinkage: float | str,
     floor: torch.Tensor,
     exclude: int | None = None,
+    shift: torch.Tensor | None = None,
 ) -> LocalStats:
-    """Mean, covariance and run support of residuals around every grid node.
+    """Predictive residual distribution and run support around every grid node (§5.4-5.5).
 
-    bandwidth_s: half-width of the window, seconds. shrinkage: lambda in
-    (1 - lambda) S + lambda diag(S). floor: (G, d) variance floor per channel (standardised
-    units squared). exclude: a run index left out (leave-one-run-out), or None.
+    bandwidth_s: half-width of the window, seconds. shrinkage: "auto" (estimated per node,
+    `shrinkage_intensity`) or a fixed lambda in [0, 1] for B's correlations. floor: (G, d)
+    variance floor per channel (standardised units squared). exclude: a run index left out
+    (leave-one-run-out), or None. shift: (K, G, d) added to every run's residuals (the
+    difference between the curve the residuals were taken about and the curve scored against;
+    leave-one-run-out, docs/method.md §6.2), or None.
     """
-    w, e1, e2 = sums.w, sums.e1, sums.e2
-    R = w.shape[0]
+    R = sums.w.shape[0]
     keep = torch.ones(R, dtype=torch.bool)
     if exclude is not None:
         keep[exclude] = False
     half = max(round(bandwidth_s / sums.h), 0)
-    W = _window(w[keep].sum(0), half)  # (K, G, d, d)
-    E1 = _window(e1[keep].sum(0), half)  # (K, G, d)
-    E2 = _window(e2[keep].sum(0), half)
-    diag_w = torch.diagonal(W, dim1=-2, dim2=-1)  # (K, G, d)
-    mean = torch.where(diag_w > 0, E1 / diag_w.clamp(min=1e-300), torch.zeros_like(E1))
-    second = torch.where(W > 0, E2 / W.clamp(min=1e-300), torch.zeros_like(E2))
-    S = second - mean[..., :, None] * mean[..., None, :]
-    S = torch.where(W > 0, S, torch.zeros_like(S))
-    d = S.shape[-1]
-    eye = torch.eye(d, dtype=torch.float64)
-    diag = torch.diagonal(S, dim1=-2, dim2=-1).clamp(min=0.0)
-    var = torch.maximum(diag, floor[None].expand_as(diag))
-    # Shrink the correlation (not the variances) so the floor is never shrunk away.
-    sd_raw = diag.clamp(min=1e-300).sqrt()
-    corr = S / (sd_raw[..., :, None] * sd_raw[..., None, :])
-    corr = torch.where(torch.isfinite(corr), corr, torch.zeros_like(corr)).clamp(-1.0, 1.0)
-    corr = (1.0 - shrinkage) * corr * (1 - eye) + eye
-    sd = var.sqrt()
-    cov = corr * sd[..., :, None] * sd[..., None, :]
-    precision = torch.linalg.inv(cov)
-    # A run supports a node when it has samples in the node's window (in any channel).
-    per_run = _window(diag_w_runs(w[keep]).permute(1, 0, 2), half)  # (K, R', G)
-    n_runs = (per_run > 0).sum(1)
-    return LocalStats(sums.s0, sums.h, mean, cov, precision, n_runs, int(keep.sum()))
+    mom = _run_moments(sums, keep, half)
+    means = mom.means if shift is None else (mom.means + shift) * mom.present
+    mu, B = _between(means, mom.present)
+    lam = (
+        shrinkage_intensity(means, mom.present, mu)
+        if shrinkage == "auto"
+        else torch.full(mu.shape[:2], float(shrinkage), dtype=torch.float64)
+    )
+    eye = torch.eye(B.shape[-1], dtype=torch.float64)
+    B = B * (eye + (1.0 - lam)[..., None, None] * (1 - eye))
+    n = mom.n_runs.double()
+    between = (1.0 + 1.0 / n.clamp(min=1))[..., None, None] * B
+    dof = wishart_dof([(between, n - 1), (mom.within, mom.within_dof)])
+    vb = torch.diagonal(between, dim1=-2, dim2=-1)[..., None, None]
+    vw = torch.diagonal(mom.within, dim1=-2, dim2=-1)[..., None, None]
+    nb = (n - 1)[..., None].expand_as(vb[..., 0, 0])
+    nw = mom.within_dof[..., None].expand_as(vb[..., 0, 0])
+    dof_channel = wishart_dof([(vb, nb), (vw, nw)])
+    cov, precision = _positive_definite(between + mom.within, floor)
+    tail = torch.as_tensor(np.log(TAIL_KNOTS)).expand(mu.shape[1], -1).clone()
+    return LocalStats(
+        sums.s0, sums.h, mu, cov, precision, mom.n_runs, int(keep.sum()), dof, dof_channel, lam,
+        tail,
+    )  # fmt: skip
 
 
 def diag_w_runs(w: torch.Tensor) -> torch.Tensor:
@@ -199,39 +372,98 @@ def diag_w_runs(w: torch.Tensor) -> torch.Tensor:
     return torch.diagonal(w, dim1=-2, dim2=-1).amax(-1)
 
 
+def predictive_quantile(dof: np.ndarray | float, d: np.ndarray | int, beta: float) -> np.ndarray:
+    """(1 - beta) quantile of D^2 = u' S^-1 u with S Wishart(dof)/dof about u's covariance.
+
+    Hotelling: D^2 (dof - d + 1) / (dof d) ~ F(d, dof - d + 1), so the quantile is
+    dof d / (dof - d + 1) F_{d, dof-d+1}(1 - beta). Infinite where dof <= d - 1 or d = 0.
+    """
+    nu, dd = np.broadcast_arrays(np.asarray(dof, np.float64), np.asarray(d, np.float64))
+    out = np.full(nu.shape, np.inf)
+    ok = (nu > dd - 1) & (dd > 0)
+    v, k = nu[ok], dd[ok]
+    out[ok] = v * k / (v - k + 1) * stats.f.ppf(1.0 - beta, k, v - k + 1)
+    return out
+
+
 def hotelling_quantile(n: np.ndarray | int, d: np.ndarray | int, beta: float) -> np.ndarray:
     """Predictive quantile of the squared Mahalanobis distance of a new observation.
 
     With mean and covariance estimated from n observations in d dimensions, a new one satisfies
     (n (n - d)) / ((n + 1)(n - 1) d) D^2 ~ F(d, n - d), so the (1 - beta) quantile of D^2 is
-    (n+1)(n-1)d / (n(n-d)) F_{d,n-d}(1 - beta). Infinite where n <= d (no judgement possible).
+    (n+1)(n-1)d / (n(n-d)) F_{d,n-d}(1 - beta): `predictive_quantile` with dof = n - 1, times
+    the (1 + 1/n) of the mean's own error. Infinite where n <= d (no judgement possible).
     """
-    n_arr = np.asarray(n, dtype=np.float64)
-    d_arr = np.asarray(d, dtype=np.float64)
-    n_arr, d_arr = np.broadcast_arrays(n_arr, d_arr)
+    n_arr, d_arr = np.broadcast_arrays(np.asarray(n, np.float64), np.asarray(d, np.float64))
     out = np.full(n_arr.shape, np.inf)
     ok = (n_arr > d_arr) & (d_arr > 0)
-    nn, dd = n_arr[ok], d_arr[ok]
-    out[ok] = (nn + 1) * (nn - 1) * dd / (nn * (nn - dd)) * stats.f.ppf(1.0 - beta, dd, nn - dd)
+    nn = n_arr[ok]
+    out[ok] = (1 + 1 / nn) * predictive_quantile(nn - 1, d_arr[ok], beta)
     return out
 
 
-def predictive_score(d2: np.ndarray, n: np.ndarray, d: np.ndarray, beta: float) -> np.ndarray:
+def predictive_score(d2: np.ndarray, dof: np.ndarray, d: np.ndarray, beta: float) -> np.ndarray:
     """Sample score log(p) / log(beta) from the predictive tail probability p of D^2.
 
-    p = P(F_{d,n-d} > D^2 n (n - d) / ((n + 1)(n - 1) d)) (the distribution behind
-    `hotelling_quantile`), so score > 1 exactly when D^2 exceeds the predictive (1 - beta)
-    quantile. Unlike D^2 / quantile, the score's null distribution does not depend on n (p is
-    uniform for every n), so run statistics of models with different numbers of runs (the
-    leave-one-run-out models have one fewer) are on the same scale. NaN where n <= d.
-    d2, n, d: arrays of one shape (n, d as counts).
+    p = P(F_{d, dof-d+1} > D^2 (dof - d + 1) / (dof d)) (`predictive_quantile`'s law), so score
+    > 1 exactly when D^2 exceeds the predictive (1 - beta) quantile. p is uniform under the
+    model whatever dof, so run statistics of models with different runs (the leave-one-run-out
+    models have one fewer) are on one scale. NaN where dof <= d - 1, d = 0, D^2 is not finite
+    or D^2 is negative beyond rounding (never p = 1 for a broken distance).
+    d2, dof, d: arrays of one shape (dof: degrees of freedom, d: present channels).
     """
-    n = n.astype(np.float64)
-    d = d.astype(np.float64)
-    ok = (n > d) & (d > 0) & np.isfinite(d2)
+    nu = np.asarray(dof, np.float64)
+    dd = np.asarray(d, np.float64)
+    ok = (nu > dd - 1) & (dd > 0) & np.isfinite(d2) & (d2 >= -_NEGATIVE_D2)
     out = np.full(d2.shape, np.nan)
-    nn, dd = n[ok], d[ok]
-    x = d2[ok] * nn * (nn - dd) / ((nn + 1) * (nn - 1) * dd)
-    p = special.fdtrc(dd, nn - dd, np.maximum(x, 0.0))
+    v, k = nu[ok], dd[ok]
+    x = np.maximum(d2[ok], 0.0) * (v - k + 1) / (v * k)
+    p = special.fdtrc(k, v - k + 1, x)
     out[ok] = -np.log(np.maximum(p, 1e-300)) / -np.log(beta)
+    return out
+
+
+def tail_counts(score: np.ndarray, beta: float) -> tuple[np.ndarray, np.ndarray]:
+    """Per group, how many known samples have p <= each TAIL_KNOTS value, and how many are known.
+
+    score: (N, G) sample scores log(p) / log(beta) of one run, NaN = unknown. Returns
+    (counts (G, J), known (G,)); the counts of several runs add up (leave-one-out: subtract).
+    """
+    limit = np.log(TAIL_KNOTS) / np.log(beta)  # p <= knot  <=>  score >= limit
+    sc = np.nan_to_num(score, nan=-np.inf)
+    counts = (sc[:, :, None] >= limit[None, None, :] - 1e-12).sum(0)
+    return counts, np.isfinite(score).sum(0)
+
+
+def tail_table(counts: np.ndarray, known: np.ndarray) -> np.ndarray:
+    """(G, J) log calibrated tail probability at TAIL_KNOTS: log((count + 1) / (known + 1)).
+
+    counts, known: summed `tail_counts` of the leave-one-out runs. The share of leave-one-out
+    samples at least as extreme as the knot, with the conformal +1, so it is never 0; where a
+    group has no known sample the table is the identity (log TAIL_KNOTS).
+    """
+    share = (counts + 1.0) / (known[:, None] + 1.0)
+    table = np.log(np.minimum(share, 1.0))
+    ident = np.broadcast_to(np.log(TAIL_KNOTS), table.shape)
+    return np.where(known[:, None] > 0, np.maximum.accumulate(table[:, ::-1], 1)[:, ::-1], ident)
+
+
+def calibrated_score(score: np.ndarray, tail: np.ndarray, beta: float) -> np.ndarray:
+    """Sample scores (N, G) with p mapped through each group's tail table (G, J).
+
+    Between knots the map is linear in log p; below the last knot it keeps the model's
+    slope (p scaled by the last knot's ratio), so scores stay ordered as the model's are.
+    NaN stays NaN (unknown). Returns log(p_cal) / log(beta).
+    """
+    lb = np.log(beta)
+    lk = np.log(TAIL_KNOTS)
+    out = np.full(score.shape, np.nan)
+    for g in range(score.shape[1]):
+        x = score[:, g]
+        ok = np.isfinite(x)
+        lp = x[ok] * lb
+        y = np.interp(-lp, -lk, tail[g])
+        deep = lp < lk[-1]
+        y[deep] = tail[g, -1] + (lp[deep] - lk[-1])
+        out[ok, g] = np.minimum(y, 0.0) / lb
     return out

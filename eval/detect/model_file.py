@@ -2,15 +2,18 @@
 
 The header (safetensors metadata key `trajcheck.detector`) records the format version, what the
 model was fitted on (robot, behaviour, lake schema version, run ids, channels, source) and the
-options; the tensors hold the curve, the residual distribution and the calibration. The bytes
+options, and the run threshold rule (`calibration`: conformal or parametric, the nominal and
+the guaranteed or assumed false-alarm rate, the training runs it needs); the tensors hold the
+curve, the residual distribution (with its degrees of freedom and the leave-one-out tail
+table) and the calibration. The bytes
 are deterministic (sorted keys, no timestamps), so their SHA-256 identifies the model: SCORES
 records it to skip runs already scored by the same model.
 
 Integrity: the header's `sha256` field is `model.io.content_digest` over the other header fields,
 each tensor's name and bytes, and each tensor's dtype and shape. `load` recomputes it and refuses
 a file whose contents give another (a flipped bit in a tensor, an edited header field or
-threshold), before the caller writes anything. Version 1 files (without the digest) are refused
-with a message to refit.
+threshold), before the caller writes anything. Files of earlier versions (1: no digest; 2: the
+Hotelling sample score and the 1.5x margin rule) are refused with a message to refit.
 """
 
 from __future__ import annotations
@@ -25,6 +28,7 @@ from safetensors import SafetensorError, safe_open
 from safetensors.torch import save as st_save
 
 from trajcheck.core.files import write_bytes_atomic
+from trajcheck.eval.detect.calibration import RunCalibration
 from trajcheck.eval.detect.curve import GridCurve
 from trajcheck.eval.detect.local_stats import LocalStats
 from trajcheck.eval.errors import DetectorFileError
@@ -36,7 +40,7 @@ if TYPE_CHECKING:
 __all__ = ["FORMAT", "FORMAT_VERSION", "load", "save", "to_bytes"]
 
 FORMAT = "trajcheck.detector"
-FORMAT_VERSION = 2
+FORMAT_VERSION = 3
 _KEY = "trajcheck.detector"
 
 
@@ -59,6 +63,7 @@ def _header(det: Detector) -> dict[str, Any]:
         "min_runs": det.min_runs_,
         "curve": {"s0": det.curve_.s0, "h": det.curve_.h},
         "stats": {"s0": det.stats_.s0, "h": det.stats_.h, "n_total": det.stats_.n_total},
+        "calibration": det.calibration_.as_dict(),
     }
 
 
@@ -71,6 +76,10 @@ def _tensors(det: Detector) -> dict[str, torch.Tensor]:
         "stats.cov": st.cov,
         "stats.precision": st.precision,
         "stats.n_runs": st.n_runs,
+        "stats.dof": st.dof,
+        "stats.dof_channel": st.dof_channel,
+        "stats.shrinkage": st.shrinkage,
+        "stats.tail": st.tail,
         "groups.columns": det.columns_,
         "groups.mask": det.mask_.to(torch.uint8),
         "groups.c": det.c_,
@@ -187,7 +196,12 @@ def _build(
             tensors["stats.precision"],
             tensors["stats.n_runs"],
             int(head["stats"]["n_total"]),
+            tensors["stats.dof"],
+            tensors["stats.dof_channel"],
+            tensors["stats.shrinkage"],
+            tensors["stats.tail"],
         )
+        det.calibration_ = RunCalibration.from_dict(head["calibration"])
         det.columns_ = tensors["groups.columns"]
         det.mask_ = tensors["groups.mask"].to(torch.bool)
         det.c_ = tensors["groups.c"]

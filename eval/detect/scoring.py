@@ -21,7 +21,7 @@ from trajcheck.eval.detect.alignment import register_offset
 from trajcheck.eval.detect.calibration import first_alarm, run_mean_statistic, run_statistic
 from trajcheck.eval.detect.curve import GridCurve
 from trajcheck.eval.detect.labels import LABELS, missing_channels, run_verdict, verdict_reason
-from trajcheck.eval.detect.local_stats import LocalStats, predictive_score
+from trajcheck.eval.detect.local_stats import LocalStats, calibrated_score, predictive_score
 from trajcheck.eval.detect.projection import GroupedCurve, group_curve, project
 from trajcheck.eval.errors import MissingChannelsError
 from trajcheck.model.threads import compute_threads
@@ -136,6 +136,7 @@ def score_run(model: ScoringModel, t: torch.Tensor, y: torch.Tensor) -> RunScore
     ratio_np = predictive_score(
         np.where(known_np, d2.cpu().numpy(), np.nan), dof_np, n_present.cpu().numpy(), model.beta
     )
+    ratio_np = calibrated_score(ratio_np, st.tail.cpu().numpy(), model.beta)  # §5.5 tail
     channel_excess = _channel_excess(model, node, g_idx, u, known_np)
     score, label, group_label = _labels(ratio_np)
     t_np = t.cpu().numpy()

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 import pytest
+from scipy import stats
 
 from trajcheck.eval.baselines import (
     CALIBRATION_PARAMS,
@@ -88,9 +89,13 @@ def test_each_method_flags_the_amplified_channel_and_passes_normal_runs(
     if name != "pyod-lof":  # LOF has no per-channel score: no attribution
         assert row["top_channels"][0] == "b.effort"
     # The run threshold is the detector's rule on the leave-one-run-out statistics, at the
-    # whole false-alarm rate (one run statistic) and the detector's margin.
+    # whole false-alarm rate (one run statistic), no margin: 6 runs cannot rank 5 %, so the
+    # log-normal predictive bound exp(m + t_5(0.95) sd sqrt(1 + 1/6)).
     assert base.loo_statistics_.shape == (6,)
-    assert base.threshold_ == threshold_from_loo(base.loo_statistics_, 0.05, 1.5)
+    assert base.threshold_ == threshold_from_loo(base.loo_statistics_, 0.05, 1.0)
+    logs = np.log(base.loo_statistics_)
+    bound = np.exp(logs.mean() + stats.t.ppf(0.95, 5) * logs.std(ddof=1) * np.sqrt(7 / 6))
+    assert base.threshold_ == pytest.approx(bound, rel=1e-12)
 
 
 def test_calibration_is_the_detectors() -> None:

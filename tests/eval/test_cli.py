@@ -22,7 +22,15 @@ from trajcheck.core.errors import CoreError
 from trajcheck.eval.cli import EXIT_NOT_AVAILABLE, app
 from trajcheck.eval.cli.compare import compare, parse_methods
 from trajcheck.eval.cli.demo import demo, wants_model_only
-from trajcheck.eval.cli.detect import Engine, fit, fit_summary, parse_where, score, score_summary
+from trajcheck.eval.cli.detect import (
+    Engine,
+    fit,
+    fit_summary,
+    parse_where,
+    run_rule_summary,
+    score,
+    score_summary,
+)
 from trajcheck.eval.cli.simulate import simulate
 from trajcheck.eval.cli.support import (
     USER_ERRORS,
@@ -32,6 +40,7 @@ from trajcheck.eval.cli.support import (
     user_error_types,
     user_errors,
 )
+from trajcheck.eval.detect.calibration import RunCalibration
 from trajcheck.eval.engines import ScoreReport
 from trajcheck.eval.errors import DetectorFileError, EvalError, RecipeError
 from trajcheck.ingest.errors import IngestError
@@ -181,13 +190,34 @@ def test_fit_rejects_a_bad_where_before_reading_the_lake(tmp_path: Path) -> None
     assert not (tmp_path / "m.model").exists()
 
 
-def test_fit_summary_rounds_the_thresholds_to_4_digits() -> None:
+def _calibration(**kw: object) -> RunCalibration:
+    base = {"rule": "parametric", "nominal": 0.05, "rate": 0.05, "n_runs": 12, "k": 0,
+            "level": 0.97, "correlation": 0.6, "normality_p": (0.41, 0.123),
+            "thresholds": (3.14159, 27.18281), "margin": 1.0, "runs_for_guarantee": 19}  # fmt: skip
+    return RunCalibration(**{**base, **kw})
+
+
+def test_fit_summary_states_the_rule_and_the_rate_it_delivers() -> None:
     det = SimpleNamespace(
-        n_runs_=12, channels_=["a", "b", "c"], groups_=[0, 1], thresholds_=(3.14159, 27.18281)
-    )
+        n_runs_=12, channels_=["a", "b", "c"], groups_=[0, 1], thresholds_=(3.14159, 27.18281),
+        calibration_=_calibration(),
+    )  # fmt: skip
     assert fit_summary(det, Path("m.model")) == (
         "fitted on 12 runs, 3 channels (2 groups); run thresholds 3.142 (window), "
-        "27.18 (whole run); wrote m.model"
+        "27.18 (whole run); wrote m.model\n"
+        "run rule: parametric (log-normal leave-one-out statistics, Gaussian copula; "
+        "Shapiro-Wilk p = 0.41, 0.12): false-alarm rate 0.05 if that holds; a guarantee at "
+        "0.05 (conformal) needs >= 19 training runs, have 12"
+    )
+    bad = _calibration(normality_p=(0.41, 0.01), margin=1.5)
+    assert run_rule_summary(bad).endswith(
+        "have 12; the statistics do not look log-normal (p < 0.05): the rate is not assured; "
+        "thresholds x1.5 (loo_margin): the rate is below that"
+    )
+    ranked = _calibration(rule="conformal", n_runs=20, k=1, rate=1 / 21)
+    assert run_rule_summary(ranked) == (
+        "run rule: conformal (rank 1 of 21): false-alarm rate <= 0.0476 guaranteed for runs "
+        "exchangeable with the training runs (asked 0.05)"
     )
 
 

@@ -11,7 +11,7 @@ import numpy as np
 import pandas as pd
 import pytest
 import torch
-from scipy import stats
+from scipy import optimize, stats
 
 from trajcheck.eval.detect.estimator import Detector
 from trajcheck.eval.detect.model_file import FORMAT_VERSION, digest
@@ -89,7 +89,10 @@ def degrade(rng: np.random.Generator, df: pd.DataFrame, how: str) -> pd.DataFram
 def trained() -> Detector:
     rng = np.random.default_rng(7)
     runs = [make_run(rng, f"train{i}", start=rng.uniform(0, 0.2)) for i in range(6)]
-    return Detector(device="cpu").fit(pd.concat(runs), robot="toy", lake_schema_version=1)
+    # A 1 % run rate, so that the four normal test runs pass with 96 % probability (at the
+    # default 5 % the rule now delivers 5 %, and one of four is flagged with 19 %).
+    det = Detector(device="cpu", false_alarm_rate=0.01)
+    return det.fit(pd.concat(runs), robot="toy", lake_schema_version=1)
 
 
 @pytest.fixture(scope="module")
@@ -117,18 +120,23 @@ def test_fit_records_what_it_was_fitted_on(trained: Detector) -> None:
     assert np.ptp(trained.offsets_) > 0.05
 
 
-def test_thresholds_are_the_calibration_rule_at_half_the_rate_each(trained: Detector) -> None:
-    # docs/method.md §6.3: per statistic, max(log-normal predictive bound at rate / 2, 1.5 x the
-    # largest leave-one-run-out statistic); written out here, not through threshold_from_loo.
+def test_thresholds_are_one_parametric_rule_for_the_pair(trained: Detector) -> None:
+    # docs/method.md §6.3: 6 runs cannot rank 1 % (needs 99), so the parametric rule: log
+    # statistics normal, Gaussian copula with their correlation, both thresholds at the one
+    # predictive level with P(either exceeds) = 1 %; no margin, no Bonferroni. Written out here
+    # with scipy's bivariate normal, not through calibrate_runs.
     n = trained.n_runs_
-    rate = trained.false_alarm_rate / 2
-    assert (trained.loo_statistics_ > 0).all()
-    for k in range(2):
-        loo = trained.loo_statistics_[:, k]
-        logs = np.log(loo)
-        spread = stats.t.ppf(1 - rate, n - 1) * logs.std(ddof=1) * np.sqrt(1 + 1 / n)
-        rule = max(float(np.exp(logs.mean() + spread)), 1.5 * float(loo.max()))
-        assert trained.thresholds_[k] == pytest.approx(rule, rel=1e-12), k
+    logs = np.log(trained.loo_statistics_)
+    rho = np.corrcoef(logs.T)[0, 1]
+    mvn = stats.multivariate_normal([0, 0], [[1, rho], [rho, 1]])
+    q = optimize.brentq(lambda x: 1 - mvn.cdf([x, x]) - 0.01, 0.5, 5.0, xtol=1e-10)
+    level = stats.norm.cdf(q)
+    spread = stats.t.ppf(level, n - 1) * logs.std(0, ddof=1) * np.sqrt(1 + 1 / n)
+    np.testing.assert_allclose(trained.thresholds_, np.exp(logs.mean(0) + spread), rtol=1e-5)
+    cal = trained.calibration_
+    assert (cal.rule, cal.nominal, cal.rate, cal.runs_for_guarantee) == ("parametric", 0.01,
+                                                                           0.01, 99)  # fmt: skip
+    assert cal.margin == 1.0
     assert trained.threshold_ == 1.0
 
 

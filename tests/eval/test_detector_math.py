@@ -18,10 +18,17 @@ from trajcheck.eval.detect.calibration import (
 from trajcheck.eval.detect.curve import GridCurve, sample_curve
 from trajcheck.eval.detect.groups import channel_groups, is_channel
 from trajcheck.eval.detect.local_stats import (
+    TAIL_KNOTS,
+    calibrated_score,
     cell_sums,
     hotelling_quantile,
     local_stats,
+    predictive_quantile,
     predictive_score,
+    shrinkage_intensity,
+    tail_counts,
+    tail_table,
+    wishart_dof,
 )
 from trajcheck.eval.detect.projection import group_curve, project
 
@@ -165,34 +172,99 @@ def test_projection_ignores_missing_channels() -> None:
 # -- local statistics ---------------------------------------------------------------------------
 
 
-def test_local_stats_equal_direct_window_moments(rng: np.random.Generator) -> None:
-    R, n, d = 4, 500, 2
-    s = torch.as_tensor(np.sort(rng.uniform(0, 1, (R, n)), axis=1).reshape(-1, 1))
-    run = torch.arange(R).repeat_interleave(n)
-    cov_true = np.array([[1.0, 0.6], [0.6, 2.0]])
-    e = torch.as_tensor(rng.multivariate_normal([0.3, -0.1], cov_true, R * n)[:, None, :])
-    weight = torch.ones(R * n, dtype=torch.float64)
-    sums = cell_sums(s, e, run, weight, n_runs=R, s0=0.0, h=0.01, n_cells=101)
-    st = local_stats(sums, bandwidth_s=0.05, shrinkage=0.0, floor=torch.full((1, d), 1e-6))
-    k = 50  # node at s = 0.5; window = cells 45..55 = s in [0.445, 0.555)
-    cell = np.round(s[:, 0].numpy() / 0.01)
-    sel = (cell >= 45) & (cell <= 55)
-    ref = e[sel, 0].numpy()
-    np.testing.assert_allclose(st.mean[k, 0].numpy(), ref.mean(0), atol=1e-12)
-    np.testing.assert_allclose(st.cov[k, 0].numpy(), np.cov(ref.T, bias=True), atol=1e-12)
-    np.testing.assert_allclose(
-        st.precision[k, 0].numpy(), np.linalg.inv(np.cov(ref.T, bias=True)), rtol=1e-9
-    )
+def _window_reference(s, e, run, k, half, h=0.01):
+    """Per-run window means and the pooled within-run covariance at node k, directly.
+
+    s: (N,) times; e: (N, d) residuals; run: (N,) run index. Returns (means (n, d), within
+    (d, d), cells per run (n,)) over the runs with samples in cells k - half .. k + half.
+    """
+    cell = np.round(s / h)
+    sel = (cell >= k - half) & (cell <= k + half)
+    means, scatter, total, cells = [], 0.0, 0, []
+    for r in np.unique(run[sel]):
+        x = e[sel & (run == r)]
+        means.append(x.mean(0))
+        scatter = scatter + (x - x.mean(0)).T @ (x - x.mean(0))
+        total += len(x)
+        cells.append(np.unique(cell[sel & (run == r)]).size)
+    return np.array(means), scatter / total, np.array(cells)
+
+
+def _runs_with_offsets(rng, R, n, sd_between, sd_within, d=2, rho=0.5):
+    """R runs of n samples on [0, 1): a per-run offset (run to run) plus iid scatter."""
+    C = np.full((d, d), rho) + (1 - rho) * np.eye(d)
+    s = np.sort(rng.uniform(0, 1, (R, n)), axis=1).reshape(-1)
+    b = rng.multivariate_normal(np.zeros(d), sd_between**2 * C, R)
+    e = np.repeat(b, n, axis=0) + rng.multivariate_normal(np.zeros(d), sd_within**2 * C, R * n)
+    return s, e, np.arange(R).repeat(n)
+
+
+def _stats(s, e, run, R, **kw):
+    sums = cell_sums(torch.as_tensor(s[:, None]), torch.as_tensor(e[:, None, :]),
+                     torch.as_tensor(run), torch.ones(len(s), dtype=torch.float64), n_runs=R,
+                     s0=0.0, h=0.01, n_cells=101)  # fmt: skip
+    kw.setdefault("shrinkage", 0.0)
+    kw.setdefault("floor", torch.full((1, e.shape[1]), 1e-9))
+    return sums, local_stats(sums, bandwidth_s=0.05, **kw)
+
+
+def test_local_stats_are_the_run_to_run_and_within_run_moments(rng: np.random.Generator) -> None:
+    # docs/method.md §5.5: mean of the run means; (1 + 1/n) B + W; Nel-van der Merwe dof.
+    R, n, d = 5, 400, 2
+    s, e, run = _runs_with_offsets(rng, R, n, 0.7, 0.4)
+    sums, st = _stats(s, e, run, R)
+    k = 50
+    means, within, cells = _window_reference(s, e, run, k, 5)
+    B = np.cov(means.T, ddof=1)
+    V1, V2 = (1 + 1 / R) * B, within
+    np.testing.assert_allclose(st.mean[k, 0].numpy(), means.mean(0), atol=1e-12)
+    np.testing.assert_allclose(st.cov[k, 0].numpy(), V1 + V2, atol=1e-12)
+    np.testing.assert_allclose(st.precision[k, 0].numpy(), np.linalg.inv(V1 + V2), rtol=1e-9)
+
+    def nel(v: np.ndarray) -> float:
+        return float(np.trace(v @ v) + np.trace(v) ** 2)
+
+    nu_w = float((cells - 1).sum())
+    dof = nel(V1 + V2) / (nel(V1) / (R - 1) + nel(V2) / nu_w)
+    assert st.dof[k, 0].item() == pytest.approx(dof, rel=1e-12)
+    sat = (V1[1, 1] + V2[1, 1]) ** 2 / (V1[1, 1] ** 2 / (R - 1) + V2[1, 1] ** 2 / nu_w)
+    assert st.dof_channel[k, 0, 1].item() == pytest.approx(sat, rel=1e-12)
     assert int(st.n_runs[k, 0]) == R
     # Leaving a run out is the same as never having had it.
     keep = run != 2
-    sums3 = cell_sums(s[keep], e[keep], run[keep], weight[keep], n_runs=R, s0=0.0, h=0.01,
-                      n_cells=101)  # fmt: skip
-    st3 = local_stats(sums3, bandwidth_s=0.05, shrinkage=0.0, floor=torch.full((1, d), 1e-6))
-    loo = local_stats(sums, bandwidth_s=0.05, shrinkage=0.0, floor=torch.full((1, d), 1e-6),
+    run3 = np.where(run[keep] > 2, run[keep] - 1, run[keep])
+    _, st3 = _stats(s[keep], e[keep], run3, R - 1)
+    loo = local_stats(sums, bandwidth_s=0.05, shrinkage=0.0, floor=torch.full((1, d), 1e-9),
                       exclude=2)  # fmt: skip
     np.testing.assert_allclose(loo.cov.numpy(), st3.cov.numpy(), atol=1e-12)
+    np.testing.assert_allclose(loo.dof.numpy(), st3.dof.numpy(), rtol=1e-12)
     assert int(loo.n_runs[k, 0]) == R - 1
+    # A shift of the curve is a shift of every run's residuals: the mean moves, nothing else.
+    delta = torch.tensor([0.3, -0.2], dtype=torch.float64).expand(101, 1, 2)
+    moved = local_stats(sums, bandwidth_s=0.05, shrinkage=0.0, floor=torch.full((1, d), 1e-9),
+                        shift=delta)  # fmt: skip
+    _, ref = _stats(s, e + np.array([0.3, -0.2]), run, R)
+    np.testing.assert_allclose(moved.mean.numpy(), ref.mean.numpy(), atol=1e-12)
+    np.testing.assert_allclose(moved.cov.numpy(), ref.cov.numpy(), atol=1e-12)
+
+
+@pytest.mark.parametrize(("sd_between", "sd_within"), [(1.0, 0.1), (0.3, 0.3), (0.05, 1.0)])
+def test_sample_exceedance_is_nominal_whatever_the_run_to_run_share(
+    rng: np.random.Generator, sd_between: float, sd_within: float
+) -> None:
+    # The old pooled Hotelling rule gave 0-0.05 % here against 1 %, moving with this ratio.
+    R, hits, total = 8, 0, 0
+    for _ in range(150):
+        s, e, run = _runs_with_offsets(rng, R, 200, sd_between, sd_within)
+        _, st = _stats(s, e, run, R)
+        s2, e2, _ = _runs_with_offsets(rng, 20, 50, sd_between, sd_within)
+        k = np.clip(np.round(s2 / 0.01).astype(int), 5, 95)
+        u = e2 - st.mean[k, 0].numpy()
+        d2 = np.einsum("ni,nij,nj->n", u, st.precision[k, 0].numpy(), u)
+        sc = predictive_score(d2, st.dof[k, 0].numpy(), np.full(d2.shape, 2), 0.01)
+        hits += int((sc > 1).sum())
+        total += sc.size
+    assert 0.006 < hits / total < 0.016, hits / total
 
 
 def test_local_stats_count_only_runs_present_in_the_window() -> None:
@@ -203,7 +275,7 @@ def test_local_stats_count_only_runs_present_in_the_window() -> None:
     e = torch.zeros(142, 1, 1, dtype=torch.float64)
     sums = cell_sums(s, e, run, torch.ones(142, dtype=torch.float64), n_runs=2, s0=0.0, h=0.01,
                      n_cells=101)  # fmt: skip
-    st = local_stats(sums, bandwidth_s=0.03, shrinkage=0.1, floor=torch.full((1, 1), 1e-4))
+    st = local_stats(sums, bandwidth_s=0.03, shrinkage="auto", floor=torch.full((1, 1), 1e-4))
     assert st.n_runs[20, 0] == 2
     assert st.n_runs[80, 0] == 1
     # All residuals identical: the variance floor keeps the covariance invertible.
@@ -225,6 +297,53 @@ def test_missing_channels_use_pairwise_moments(rng: np.random.Generator) -> None
     np.testing.assert_allclose(st.cov[50, 0, 1, 1].item(), half.var(), rtol=1e-10)
 
 
+def test_indefinite_pairwise_moments_are_made_positive_definite() -> None:
+    # Three channels seen two at a time, each pair nearly collinear with a different sign:
+    # the pairwise-present moments form an indefinite matrix.
+    x = np.linspace(-1, 1, 300)
+    e = np.full((900, 1, 3), np.nan)
+    e[:300, 0, 0], e[:300, 0, 1] = x, x
+    e[300:600, 0, 1], e[300:600, 0, 2] = x, x
+    e[600:, 0, 0], e[600:, 0, 2] = x, -x
+    s = torch.full((900, 1), 0.5, dtype=torch.float64)
+    sums = cell_sums(s, torch.as_tensor(e), torch.zeros(900, dtype=torch.long),
+                     torch.ones(900, dtype=torch.float64), n_runs=1, s0=0.0, h=0.01,
+                     n_cells=101)  # fmt: skip
+    floor = torch.full((1, 3), 1e-3)
+    st = local_stats(sums, bandwidth_s=0.0, shrinkage=0.0, floor=floor)
+    vals = torch.linalg.eigvalsh(st.cov[50, 0])
+    assert vals.min().item() >= 1e-3 * (1 - 1e-9)
+    u = torch.tensor([1.0, 1.0, -1.0], dtype=torch.float64)
+    assert (u @ st.precision[50, 0] @ u).item() > 0
+    # A negative distance (broken covariance) is unknown, never p = 1 (score 0).
+    got = predictive_score(np.array([-0.5, 0.0]), np.array([20.0, 20.0]), np.array([3, 3]), 0.01)
+    assert np.isnan(got[0])
+    assert got[1] == 0.0
+
+
+def test_wishart_dof_is_satterthwaite_and_exact_for_one_term() -> None:
+    V = torch.tensor([[2.0, 0.5], [0.5, 1.0]], dtype=torch.float64)
+    assert wishart_dof([(V, torch.tensor(7.0, dtype=torch.float64))]).item() == pytest.approx(7.0)
+    a, b = torch.tensor([[3.0]], dtype=torch.float64), torch.tensor([[1.0]], dtype=torch.float64)
+    nu = wishart_dof([(a, torch.tensor(4.0)), (b, torch.tensor(100.0))]).item()
+    assert nu == pytest.approx(16.0 / (9.0 / 4.0 + 1.0 / 100.0), rel=1e-12)
+
+
+def test_shrinkage_intensity_is_schafer_strimmer(rng: np.random.Generator) -> None:
+    x = rng.multivariate_normal([0, 0, 0], [[1, 0.3, 0], [0.3, 1, 0.6], [0, 0.6, 1]], 12)
+    n = len(x)
+    z = (x - x.mean(0)) / x.std(0, ddof=1)
+    w = z[:, :, None] * z[:, None, :]
+    var_r = n / (n - 1) ** 3 * ((w - w.mean(0)) ** 2).sum(0)
+    r = np.corrcoef(x.T)
+    off = ~np.eye(3, dtype=bool)
+    ref = min(var_r[off].sum() / (r[off] ** 2).sum(), 1.0)
+    means = torch.as_tensor(x[:, None, None, :])
+    got = shrinkage_intensity(means, torch.ones_like(means, dtype=torch.bool),
+                              means.mean(0))  # fmt: skip
+    assert got.item() == pytest.approx(ref, rel=1e-10)
+
+
 def test_hotelling_quantile_is_the_predictive_quantile(rng: np.random.Generator) -> None:
     n, d, beta, reps = 10, 3, 0.05, 20000
     x = rng.normal(size=(reps, n, d))
@@ -240,31 +359,34 @@ def test_hotelling_quantile_is_the_predictive_quantile(rng: np.random.Generator)
     assert float(hotelling_quantile(100_000, d, beta)) == pytest.approx(
         stats.chi2.ppf(1 - beta, d), rel=1e-3
     )
-    # d = 1 is the predictive Student t.
+    # d = 1 is the predictive Student t; and the (1 + 1/n) predictive_quantile at n - 1 dof.
     assert float(hotelling_quantile(n, 1, beta)) == pytest.approx(
         (1 + 1 / n) * stats.t.ppf(1 - beta / 2, n - 1) ** 2, rel=1e-12
+    )
+    assert float(hotelling_quantile(n, d, beta)) == pytest.approx(
+        (1 + 1 / n) * float(predictive_quantile(n - 1, d, beta)), rel=1e-12
     )
     assert np.isinf(hotelling_quantile(3, 3, beta))
 
 
-def test_predictive_score_is_one_at_the_quantile_and_n_free_under_the_null(
+def test_predictive_score_is_one_at_the_quantile_and_dof_free_under_the_null(
     rng: np.random.Generator,
 ) -> None:
-    n = np.array([5, 6, 10, 40])
+    dof = np.array([4.0, 5.5, 9.0, 39.0])
     d = np.array([3, 3, 3, 1])
-    q = hotelling_quantile(n, d, 0.01)
-    np.testing.assert_allclose(predictive_score(q, n, d, 0.01), 1.0, rtol=1e-9)
-    np.testing.assert_allclose(predictive_score(q * 0 + 0.0, n, d, 0.01), 0.0, atol=1e-12)
-    assert np.isnan(predictive_score(np.array([1.0]), np.array([3]), np.array([3]), 0.01))[0]
-    # p is uniform whatever n: the mean score of null samples is 1 / ln(1 / beta) for n = 5, 40.
+    q = predictive_quantile(dof, d, 0.01)
+    np.testing.assert_allclose(predictive_score(q, dof, d, 0.01), 1.0, rtol=1e-9)
+    np.testing.assert_allclose(predictive_score(q * 0 + 0.0, dof, d, 0.01), 0.0, atol=1e-12)
+    assert np.isnan(predictive_score(np.array([1.0]), np.array([2.0]), np.array([3]), 0.01))[0]
+    # p is uniform whatever the dof: the mean score of null samples is 1 / ln(1 / beta).
     for runs in (5, 40):
         x = rng.normal(size=(20000, runs, 3))
         new = rng.normal(size=(20000, 3))
         m = x.mean(1)
         S = np.einsum("rni,rnj->rij", x - m[:, None], x - m[:, None]) / (runs - 1)
         u = new - m
-        d2 = np.einsum("ri,ri->r", u, np.linalg.solve(S, u[..., None])[..., 0])
-        sc = predictive_score(d2, np.full(d2.shape, runs), np.full(d2.shape, 3), 0.01)
+        d2 = np.einsum("ri,ri->r", u, np.linalg.solve((1 + 1 / runs) * S, u[..., None])[..., 0])
+        sc = predictive_score(d2, np.full(d2.shape, runs - 1.0), np.full(d2.shape, 3), 0.01)
         assert sc.mean() == pytest.approx(1 / np.log(100), rel=0.05)
 
 
@@ -298,32 +420,19 @@ def test_run_mean_statistic_finds_a_persistent_small_deviation() -> None:
     assert run_mean_statistic(np.full((5, 2), np.nan), cap=10.0) == (0.0, -1)
 
 
-def _lognormal_bound(loo: np.ndarray, rate: float) -> float:
-    """Predictive upper (1 - rate) bound of a new value under a log-normal fit to `loo`."""
-    logs, n = np.log(loo), loo.size
-    spread = stats.t.ppf(1 - rate, n - 1) * logs.std(ddof=1) * np.sqrt(1 + 1 / n)
-    return float(np.exp(logs.mean() + spread))
-
-
-def test_threshold_is_the_larger_of_the_lognormal_bound_and_the_margin(
+def test_threshold_from_loo_is_the_rank_or_the_lognormal_bound_without_a_margin(
     rng: np.random.Generator,
 ) -> None:
-    # docs/method.md §6.3: max(log-normal predictive bound, margin x max LOO statistic).
-    tight = rng.lognormal(mean=-1.0, sigma=0.3, size=10)  # the margin rules
-    wide = np.array([0.02, 0.1, 0.3, 0.5, 1.0, 1.2, 0.04, 0.6, 0.08, 0.9])  # the bound rules
-    assert _lognormal_bound(tight, 0.05) < 1.5 * tight.max()
-    assert _lognormal_bound(wide, 0.05) > 1.5 * wide.max()
-    for loo in (tight, wide):
-        for rate, margin in ((0.05, 1.0), (0.05, 1.5), (0.025, 1.5), (0.2, 2.0)):
-            rule = max(_lognormal_bound(loo, rate), margin * float(loo.max()))
-            got = threshold_from_loo(loo, rate, margin=margin)
-            assert got == pytest.approx(rule, rel=1e-12), (rate, margin)
-    assert threshold_from_loo(tight, 0.05) == pytest.approx(1.5 * tight.max(), rel=1e-12)
-    assert threshold_from_loo(wide, 0.05) == pytest.approx(_lognormal_bound(wide, 0.05), rel=1e-12)
-    # Coverage: a new normal run exceeds it about 5 % of the time (averaged over training sets).
-    draws = rng.lognormal(-1.0, 0.3, size=(4000, 11))
-    thrs = np.array([threshold_from_loo(row[:10], 0.05, margin=1.0) for row in draws])
-    assert (draws[:, 10] > thrs).mean() < 0.06
+    # docs/method.md §6.3: one statistic; 10 runs cannot rank 5 % (1/11 > 5 %): the log-normal
+    # predictive bound exp(m + t_9(0.95) sd sqrt(1 + 1/10)); 19 runs can: the largest value.
+    loo = np.array([0.02, 0.1, 0.3, 0.5, 1.0, 1.2, 0.04, 0.6, 0.08, 0.9])
+    logs = np.log(loo)
+    bound = np.exp(logs.mean() + stats.t.ppf(0.95, 9) * logs.std(ddof=1) * np.sqrt(1.1))
+    assert threshold_from_loo(loo, 0.05) == pytest.approx(bound, rel=1e-12)
+    assert threshold_from_loo(loo, 0.05, margin=1.5) == pytest.approx(1.5 * bound, rel=1e-12)
+    nineteen = rng.lognormal(-1.0, 0.3, size=19)
+    assert threshold_from_loo(nineteen, 0.05) == nineteen.max()
+    assert threshold_from_loo(nineteen, 0.10) == np.sort(nineteen)[-2]  # k = 2 of 20
 
 
 # -- alignment and groups -----------------------------------------------------------------------
@@ -352,3 +461,44 @@ def test_channel_groups_follow_the_lake_names() -> None:
         ("com_velocity", ["com.vx"]),
         ("com", ["com.x", "com.y", "com.z"]),
     ]
+
+
+# -- the leave-one-out tail table (docs/method.md §5.5) -----------------------------------------
+
+
+def test_tail_table_maps_p_to_the_share_of_leave_one_out_samples_as_extreme(
+    rng: np.random.Generator,
+) -> None:
+    beta = 0.01
+    # The model's p is 10x too small in the tail: P(p < a) = 10 a for a < 0.01.
+    u = rng.uniform(size=(200_000, 2))
+    p = np.where(u < 0.1, u / 10, u)
+    p[:, 1] = u[:, 1]  # group 1 is calibrated already
+    score = np.log(p) / np.log(beta)
+    score[:5, 0] = np.nan  # unknown samples are not counted
+    halves = [tail_counts(score[:100_000], beta), tail_counts(score[100_000:], beta)]
+    counts = halves[0][0] + halves[1][0]
+    known = halves[0][1] + halves[1][1]
+    np.testing.assert_array_equal(known, [199_995, 200_000])
+    table = tail_table(counts, known)
+    assert table[0, 0] == 0.0  # p <= 1: every sample
+    assert np.all(np.diff(table, axis=1) <= 0)  # monotone
+    knot = int(np.flatnonzero(np.isclose(TAIL_KNOTS, 1e-3))[0])
+    want = np.log((np.sum(score[:, 0] >= 1.5 - 1e-12) + 1) / (known[0] + 1))
+    assert table[0, knot] == pytest.approx(want, rel=1e-12)
+    fresh = rng.uniform(size=(200_000, 2))
+    new = np.log(np.where(fresh < 0.1, fresh / 10, fresh)) / np.log(beta)
+    new[:, 1] = np.log(fresh[:, 1]) / np.log(beta)
+    cal = calibrated_score(new, table, beta)
+    for a in (0.01, 0.001):
+        share = (cal > np.log(a) / np.log(beta)).mean(0)
+        np.testing.assert_allclose(share, a, rtol=0.3)  # the model alone: 10x
+    # Order and unknowns are kept; beyond the last knot the model's slope.
+    assert np.all(np.diff(calibrated_score(np.array([[1.0], [3.0], [4.0], [50.0]]),
+                                           table[:1], beta)[:, 0]) > 0)  # fmt: skip
+    assert np.isnan(calibrated_score(np.array([[np.nan]]), table[:1], beta)[0, 0])
+    deep = calibrated_score(np.array([[10.0], [20.0]]), table[:1], beta)[:, 0]
+    assert deep[1] - deep[0] == pytest.approx(10.0, rel=1e-9)
+    # With nothing known the table is the identity.
+    ident = tail_table(np.zeros((1, TAIL_KNOTS.size)), np.array([0]))
+    np.testing.assert_allclose(ident[0], np.log(TAIL_KNOTS))
