@@ -75,6 +75,7 @@ __all__ = [
     "score_line",
     "scores_meta",
     "selected_runs",
+    "shown",
 ]
 
 JOB_SCHEMA = "trajcheck.job/1"
@@ -390,7 +391,7 @@ def ingest_new(job: Job, *, progress: Progress | None = None) -> tuple[StageResu
     line = (
         f"ingest  {len(data['added'])} run(s) added from {len(todo)} new or changed source(s); "
         f"{data['unchanged']} unchanged, {data['skipped']} already in the lake, "
-        f"{len(errors)} failed; lake {job.lake}"
+        f"{len(errors)} failed; lake {shown(job.lake, job.work)}"
     )
     return StageResult("ingest", line, data), errors
 
@@ -399,6 +400,13 @@ def _against(work: Path, pattern: str) -> str:
     """A source pattern from the job file, `~` expanded, relative ones under `work`."""
     path = Path(pattern).expanduser()
     return str(path if path.is_absolute() else work / path)
+
+
+def shown(path: Path, work: Path | None) -> str:
+    """`path` as a stage's line shows it: relative to the work folder when it is inside it."""
+    if work is not None and path.is_relative_to(work):
+        return str(path.relative_to(work)) or "."
+    return str(path)
 
 
 def _empty_glob(path: Path, err: Exception) -> bool:
@@ -467,11 +475,12 @@ def _record_path(model: Path) -> Path:
 
 
 def fit_if_changed(
-    spec: ModelSpec, lake: Path, *, progress: Progress | None = None
+    spec: ModelSpec, lake: Path, *, progress: Progress | None = None, work: Path | None = None
 ) -> tuple[Detector, StageResult]:
     """The job's detector: loaded as it is (no `where`), reused when MODEL.inputs.json says it
     was fitted on the runs `where` selects now with these parameters and this code, else
-    fitted (`engines.local.fit_lake`), saved and recorded. lake: the job's lake."""
+    fitted (`engines.local.fit_lake`), saved and recorded. lake: the job's lake; work: paths
+    under it are shown relative to it in the stage's line."""
     from trajcheck.eval.detect.estimator import Detector
     from trajcheck.eval.errors import DetectorFileError, IncompatibleModelError
 
@@ -482,7 +491,7 @@ def fit_if_changed(
                 "selection) to fit one"
             )
         det = Detector.load(spec.path, device=spec.device)
-        return det, _model_result(det, spec, "given", fitted=False)
+        return det, _model_result(det, spec, "given", fitted=False, work=work)
     from trajcheck.eval.engines.scores import as_lake, select_runs
 
     train = as_lake(spec.lake or lake)
@@ -495,8 +504,9 @@ def fit_if_changed(
         except (DetectorFileError, IncompatibleModelError) as err:
             reason = f"the model file cannot be used ({err})"  # another trajcheck wrote it
         else:
-            return det, _model_result(det, spec, "unchanged", fitted=False)
-    return _fit(spec, train.path, runs, digest, reason, progress)
+            return det, _model_result(det, spec, "unchanged", fitted=False, work=work)
+    det = _fit(spec, train.path, digest, progress)
+    return det, _model_result(det, spec, reason, fitted=True, work=work)
 
 
 def _read_record(path: Path) -> dict[str, Any]:
@@ -525,15 +535,9 @@ def _refit_reason(
     return "the detector's parameters or code changed"
 
 
-def _fit(
-    spec: ModelSpec,
-    lake: Path,
-    runs: pd.DataFrame,
-    digest: str,
-    reason: str,
-    progress: Progress | None,
-) -> tuple[Detector, StageResult]:
-    """Fit on the selected runs, save the model, then record what it was fitted on."""
+def _fit(spec: ModelSpec, lake: Path, digest: str, progress: Progress | None) -> Detector:
+    """Fit on the runs `spec.where` selects in `lake`, save the model, then record what it was
+    fitted on (digest: `inputs_hash` of those runs and the parameters) in MODEL.inputs.json."""
     from trajcheck.eval.engines.local import fit_lake
 
     bar = ProgressStep(progress, "fit")
@@ -550,14 +554,16 @@ def _fit(
     }
     write_text_atomic(_record_path(spec.path), to_json(record, indent=2))
     bar.update(1, 1)
-    return det, _model_result(det, spec, reason, fitted=True)
+    return det
 
 
-def _model_result(det: Detector, spec: ModelSpec, reason: str, *, fitted: bool) -> StageResult:
-    where = dict(det.fitted_on_.get("where") or {})
+def _model_result(
+    det: Detector, spec: ModelSpec, reason: str, *, fitted: bool, work: Path | None
+) -> StageResult:
+    where = dict(sorted((det.fitted_on_.get("where") or {}).items()))
     sel = " ".join(f"{k}={v}" for k, v in where.items()) or "all runs"
     verb = f"fitted ({reason})" if fitted else ("given" if reason == "given" else "reused")
-    line = f"model   {verb}: {spec.path}, on {det.n_runs_} runs ({sel})"
+    line = f"model   {verb}: {shown(spec.path, work)}, on {det.n_runs_} runs ({sel})"
     data = {
         "path": str(spec.path),
         "fitted": fitted,
@@ -608,7 +614,7 @@ def record_scores(
     return write_meta(out, scores_meta(det, lake, model, where))
 
 
-def score_line(report: ScoreReport, out: Path) -> str:
+def score_line(report: ScoreReport, out: Path | str) -> str:
     """One line: runs scored and skipped, their verdict counts (alphabetical), the folder.
 
     The counts are over the runs this call scored or skipped.
@@ -675,7 +681,8 @@ def _score(job: Job, det: Detector, progress: Progress | None) -> tuple[StageRes
         "skipped": len(report.skipped),
         "verdicts": {k: int(counts[k]) for k in sorted(counts)},
     }
-    return StageResult("score", f"score   {score_line(report, spec.out)}", data), report
+    line = f"score   {score_line(report, shown(spec.out, job.work))}"
+    return StageResult("score", line, data), report
 
 
 # --- report ------------------------------------------------------------------------------------
@@ -691,7 +698,7 @@ def _report(job: Job, spec: ReportSpec) -> StageResult:
     n_unknown = sum(r["verdict"] == UNKNOWN for r in s["runs"])
     line = (
         f"report  {s['n_anomalous']} of {s['n_runs']} runs anomalous, {n_unknown} unknown; "
-        f"wrote {done.html}"
+        f"wrote {shown(done.html, job.work)}"
     )
     data = {
         "html": str(done.html),
@@ -726,7 +733,7 @@ def run_job(
 
     ingest, errors = ingest_new(job, progress=progress)
     done(ingest)
-    det, model = fit_if_changed(job.model, job.lake, progress=progress)
+    det, model = fit_if_changed(job.model, job.lake, progress=progress, work=job.work)
     done(model)
     score, report = _score(job, det, progress)
     done(score)

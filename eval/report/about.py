@@ -122,8 +122,8 @@ def about_lines(
         th = m["thresholds"]
         lines.append(
             f"Model {code(Path(m['path']).name if m['path'] else '?')}: fitted on "
-            f"{m['n_runs']} runs ({text(sel)}) of {text(str(m['behavior'] or '?'))} by "
-            f"{text(str(m['robot'] or '?'))}; {len(m['channels'])} channels in "
+            f"{m['n_runs']} runs ({text(sel)}), behaviour {text(str(m['behavior'] or '?'))}, "
+            f"robot {text(str(m['robot'] or '?'))}; {len(m['channels'])} channels in "
             f"{len(m['groups'])} groups; run thresholds {th['window']:.3g} (window) and "
             f"{th['whole_run']:.3g} (whole run) for {_pct(m['false_alarm_rate'])} false "
             f"alarms; per-sample tail probability {_pct(m['sample_alpha'])}."
