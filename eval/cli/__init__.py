@@ -1,7 +1,7 @@
 """The `trajcheck` command: a thin typer layer over the stages' Python APIs.
 
-Each command group lives in its own module (`simulate`, `ingest`, `detect`, `report`, `run`,
-`info`, `compare`, `demo`); each command is a plain function there (`detect.fit`,
+Each command group lives in its own module (`simulate`, `ingest`, `detect`, `calibrate`,
+`report`, `run`, `info`, `compare`, `demo`); each command is a plain function there (`detect.fit`,
 `ingest.ingest`, ...) that parses options, calls the API and prints, and can be called and
 tested without typer. Each module's `register(app)` adds its commands to `app`, wrapped in
 `support.user_errors`: library errors become one `Error: ...` line and exit status 1, never a
@@ -17,7 +17,17 @@ from typing import Annotated
 
 import typer
 
-from trajcheck.eval.cli import compare, demo, detect, info, ingest, report, run, simulate
+from trajcheck.eval.cli import (
+    calibrate,
+    compare,
+    demo,
+    detect,
+    info,
+    ingest,
+    report,
+    run,
+    simulate,
+)
 from trajcheck.eval.cli.support import EXIT_NOT_AVAILABLE, not_available, quiet, user_errors
 
 __all__ = ["EXIT_NOT_AVAILABLE", "app", "main", "not_available", "user_errors"]
@@ -58,7 +68,7 @@ def options(
     quiet(verbose)
 
 
-for _module in (simulate, ingest, detect, report, run, info, compare, demo):
+for _module in (simulate, ingest, detect, calibrate, report, run, info, compare, demo):
     _module.register(app)
 
 
