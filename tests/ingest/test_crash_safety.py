@@ -5,7 +5,8 @@ Each kill is a child process: `os._exit` (no cleanup, no `finally`, as abrupt as
 k-th commit-hook stage of ingest or the k-th rename of either command (every file both commands
 publish is renamed into place), or a real SIGKILL at a seeded random moment. The kill points
 are counted on a clean run in this process, so they follow the code as it is. The count is
-bounded (KILLS_*) and the draws seeded (SEED): the same kills every run.
+bounded (KILLS_*: 9 ingest and 4 score children today) and the draws seeded (SEED): the same
+kills every run.
 """
 
 from __future__ import annotations
@@ -35,9 +36,10 @@ N_RUNS = 8
 INGEST = {"com": False, "rows_per_piece": 128}
 #: Score: runs.parquet rewritten every 2 runs, so it has several commit points too.
 BATCH_RUNS = 2
-#: How many kills: at random commit points besides the first and last, and at random moments.
-KILLS_AT_RANDOM_POINTS = 1
-KILLS_AT_RANDOM_MOMENTS = 2
+#: How many kills at random commit points (besides the chosen ones) and at random moments, per
+#: command (a score child imports torch: seconds each).
+KILLS_AT_RANDOM_POINTS = {"ingest": 1, "score": 0}
+KILLS_AT_RANDOM_MOMENTS = {"ingest": 2, "score": 1}
 
 #: The child: arguments JOB (ingest | score), KILL (hook:K | rename:K | signal:T) and the job's
 #: paths. `signal:T` waits for a line on stdin, then works until the parent kills it (T s later).
@@ -122,17 +124,19 @@ def _child(args: list[str]) -> int:
     return proc.returncode
 
 
-def _kill_points(n: int, rng: np.random.Generator, fixed: tuple[int, ...]) -> list[int]:
-    """`fixed` commit points (1-based, negative from the end) and KILLS_AT_RANDOM_POINTS more."""
+def _kill_points(job: str, n: int, rng: np.random.Generator, fixed: tuple[int, ...]) -> list[int]:
+    """`fixed` commit points (1-based, negative from the end) of n, and the job's number of
+    random ones (KILLS_AT_RANDOM_POINTS)."""
     chosen = {k if k > 0 else n + 1 + k for k in fixed}
     rest = sorted(set(range(1, n + 1)) - chosen)
-    extra = rng.choice(rest, size=min(KILLS_AT_RANDOM_POINTS, len(rest)), replace=False)
-    return sorted(chosen | {int(k) for k in extra})
+    size = min(KILLS_AT_RANDOM_POINTS[job], len(rest))
+    return sorted(chosen | {int(k) for k in rng.choice(rest, size=size, replace=False)})
 
 
-def _moments(rng: np.random.Generator, seconds: float) -> list[str]:
-    """KILLS_AT_RANDOM_MOMENTS kills by SIGKILL within the `seconds` a clean run works."""
-    return [f"signal:{t:.3f}" for t in rng.uniform(0, seconds, KILLS_AT_RANDOM_MOMENTS)]
+def _moments(job: str, rng: np.random.Generator, seconds: float) -> list[str]:
+    """The job's kills by SIGKILL (KILLS_AT_RANDOM_MOMENTS) within the `seconds` it works."""
+    times = rng.uniform(0, seconds, KILLS_AT_RANDOM_MOMENTS[job])
+    return [f"signal:{t:.3f}" for t in times]
 
 
 @dataclass
@@ -197,10 +201,11 @@ def test_a_killed_ingest_reruns_to_a_clean_lake_byte_for_byte(
     per_run = len(set(clean_lake.stages))
     assert clean_lake.stages == clean_lake.stages[:per_run] * N_RUNS
     each = [int(rng.integers(N_RUNS)) * per_run + s + 1 for s in range(per_run)]
-    kills = [f"hook:{k}" for k in _kill_points(len(clean_lake.stages), rng, (1, *each, -1))]
+    points = _kill_points("ingest", len(clean_lake.stages), rng, (1, *each, -1))
+    kills = [f"hook:{k}" for k in points]
     kills.append(f"rename:{rng.integers(clean_lake.renames) + 1}")
     statuses = []
-    for i, kill in enumerate([*kills, *_moments(rng, clean_lake.seconds)]):
+    for i, kill in enumerate([*kills, *_moments("ingest", rng, clean_lake.seconds)]):
         lake = tmp_path / f"lake{i}"
         statuses.append(_child(["ingest", kill, str(sources), str(lake)]))
         assert ingest_paths([sources], lake, **INGEST).ok
@@ -230,12 +235,12 @@ def killed_scores(
     rng = np.random.default_rng(SEED + 1)
     # Renames: a samples file per run, runs.parquet after every BATCH_RUNS runs.
     assert clean_scores.renames == N_RUNS + N_RUNS // BATCH_RUNS
-    # The first samples file, the first runs.parquet, the last runs.parquet, and more.
-    points = _kill_points(clean_scores.renames, rng, (1, BATCH_RUNS + 1, -1))
+    # The first samples file, the first runs.parquet, the last runs.parquet.
+    points = _kill_points("score", clean_scores.renames, rng, (1, BATCH_RUNS + 1, -1))
     detector = Detector.load(model)
     root = tmp_path_factory.mktemp("killed")
     out = []
-    kills = [*(f"rename:{k}" for k in points), *_moments(rng, clean_scores.seconds)]
+    kills = [*(f"rename:{k}" for k in points), *_moments("score", rng, clean_scores.seconds)]
     for i, kill in enumerate(kills):
         scores = root / f"SCORES{i}"
         status = _child(["score", kill, str(model), str(clean_lake.out), str(scores)])
@@ -248,14 +253,9 @@ def test_a_killed_score_reruns_to_clean_scores_byte_for_byte(
     clean_scores: Clean, killed_scores: list[Killed]
 ) -> None:
     for run in killed_scores:
-        kept = {k: v for k, v in run.digest.items() if not TEMPORARY.search(k)}
-        assert kept == clean_scores.digest, run.kill
+        # Byte for byte, so also no atomic-write temporary left (the rerun sweeps them).
+        left = [k for k in run.digest if TEMPORARY.search(k)]
+        assert left == [], run.kill
+        assert run.digest == clean_scores.digest, run.kill
         if not run.kill.startswith("signal"):
             assert run.status == 9, run.kill  # killed at that commit point
-
-
-def test_a_killed_score_leaves_no_temporary_after_its_rerun(
-    killed_scores: list[Killed],
-) -> None:
-    left = {run.kill: [k for k in run.digest if TEMPORARY.search(k)] for run in killed_scores}
-    assert {kill: names for kill, names in left.items() if names} == {}
