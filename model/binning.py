@@ -65,10 +65,17 @@ def bin_samples(
 
 
 def _exact_knots(t: torch.Tensor, Y: torch.Tensor, w: torch.Tensor, scatter: bool) -> Binned:
-    """One knot per distinct time: summed weights, weighted means, scatter of the ties."""
+    """One knot per distinct time: summed weights, weighted means, scatter of the ties.
+
+    Times that are already strictly increasing are the knots as they are (no sort, no sums);
+    W is then a view of w (stride 0 across channels when they share the weights).
+    """
     C = Y.shape[1]
-    unit = w.shape[1] == 1 and bool((w == 1).all())
     n_raw = (w > 0).sum(0).to(t.dtype).expand(C)
+    if t.shape[0] < 2 or bool((t[1:] > t[:-1]).all()):
+        zero = torch.zeros(C, dtype=t.dtype, device=t.device)
+        return Binned(knots=t, W=w.expand(t.shape[0], C), Y=Y, n_raw=n_raw, rss_within=zero)
+    unit = w.shape[1] == 1 and bool((w == 1).all())
     knots, index = torch.unique(t, sorted=True, return_inverse=True)
     K = knots.shape[0]
     Wk = _sums(index, K, w)

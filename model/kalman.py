@@ -66,6 +66,22 @@ def _x_phi(X, Phi, k, out, transpose):  # pragma: no cover - compiled
                         out[i, j, b] += X[i, m, b] * p
 
 
+#: The regressor columns decay as the filter forgets the initial state (they start at 1);
+#: below this they are 0, not denormal numbers, which are ~100x slower to compute with.
+_TINY = 1e-150
+
+
+@njit(cache=True)
+def _flush(X, out):  # pragma: no cover - compiled
+    """out = X with entries below _TINY in magnitude set to 0; X (n, m2, B)."""
+    n, m2, B = X.shape
+    for i in range(n):
+        for j in range(m2):
+            for b in range(B):
+                x = X[i, j, b]
+                out[i, j, b] = x if abs(x) > _TINY else 0.0
+
+
 @njit(cache=True)
 def forward_gains(Phi, Q, W, rho, P_out, K_out, Finv_out, V_out, X_out):  # pragma: no cover
     """Covariance filter from a known x_0, with the n regressor columns carried along.
@@ -108,7 +124,7 @@ def forward_gains(Phi, Q, W, rho, P_out, K_out, Finv_out, V_out, X_out):  # prag
                     for g in range(G):
                         P[i, j, g] += q
             _phi_x(Phi, k, aX, tmp, False)
-            aX[:] = tmp
+            _flush(tmp, aX)
     return S
 
 
@@ -134,7 +150,7 @@ def leverages(Phi, K, Finv, V, Sinv, W, rho, diag_out, store):  # pragma: no cov
             _phi_x(Phi, k, N, tmp, True)
             _x_phi(tmp, Phi, k, N, False)
             _phi_x(Phi, k, rX, tmp, True)
-            rX[:] = tmp
+            _flush(tmp, rX)
         for i in range(n):
             for g in range(G):
                 u[i, g] = 0.0
@@ -165,36 +181,35 @@ def leverages(Phi, K, Finv, V, Sinv, W, rho, diag_out, store):  # pragma: no cov
 
 
 @njit(cache=True)
-def filter_data(Phi, K, Finv, V, Y, starts, x0, vF_out, A_out):  # pragma: no cover - compiled
+def filter_data(Phi, K, Finv, V, Y, cols, starts, x0, A_out):  # pragma: no cover - compiled
     """Forward pass of the data from the reference initial states x0 (n, 1, C).
 
-    Channels starts[g]..starts[g+1]-1 use gain set g. Fills vF_out (M, C) with the scaled
-    innovations v_k / F_k and A_out (M, n, C) (unless empty) with the predicted states; returns
-    s (n, C) =
-    `sum_k V_k v_k / F_k`, which gives the initial state `x0 - Sinv s`. The data with that
-    initial state then have innovations `v_k + V_k^T beta` and predictions `a_k + X_k beta`
-    (beta = `-Sinv s`): linear in the initial state, so one pass serves both.
+    cols (2, C): column c is channel cols[0, c] of Y (a channel may come in several columns,
+    with other gain sets) and column cols[1, c] of the outputs; columns starts[g]..starts[g+1]-1
+    use gain set g. Fills A_out (M, m, *) with the first m components of the predicted states
+    a_k (m = n to keep the smoothed states, 1 when only the residuals are wanted) and returns
+    s (n, C) = `sum_k V_k v_k / F_k`, which gives the
+    initial state `x0 + beta`, `beta = -Sinv s`. From that initial state the innovations are
+    `v_k + V_k^T beta` and the predictions `a_k + X_k beta`: the passes are linear in the
+    initial state, so this one pass serves both.
     """
-    M, C = Y.shape
+    M, C = Y.shape[0], cols.shape[1]
     n = Phi.shape[1]
+    m = A_out.shape[1]
     G = starts.shape[0] - 1
     a = x0.copy()
     tmp = np.empty((n, 1, C))
     s = np.zeros((n, C))
     v = np.empty(C)
-    keep_a = A_out.shape[0] > 0
     for k in range(M):
-        if keep_a:
-            for i in range(n):
-                for c in range(C):
-                    A_out[k, i, c] = a[i, 0, c]
+        for i in range(m):
+            for c in range(C):
+                A_out[k, i, cols[1, c]] = a[i, 0, c]
         for g in range(G):
-            fi = Finv[k, g]
             for c in range(starts[g], starts[g + 1]):
-                v[c] = Y[k, c] - a[0, 0, c]
-                vF_out[k, c] = v[c] * fi
+                v[c] = Y[k, cols[0, c]] - a[0, 0, c]
             for i in range(n):
-                ki, vi = K[k, i, g], V[k, i, g] * fi
+                ki, vi = K[k, i, g], V[k, i, g] * Finv[k, g]
                 for c in range(starts[g], starts[g + 1]):
                     s[i, c] += vi * v[c]
                     a[i, 0, c] += ki * v[c]
@@ -205,19 +220,19 @@ def filter_data(Phi, K, Finv, V, Y, starts, x0, vF_out, A_out):  # pragma: no co
 
 
 @njit(cache=True)
-def smooth_data(Phi, gains, W, rho, starts, beta, vF, A, costates):  # pragma: no cover - compiled
+def smooth_data(Phi, gains, W, rho, starts, beta, Y, cols, A, costates):  # pragma: no cover
     """Backward pass of the data: returns rss (C,), the weighted residual sum of squares.
 
-    gains: (P, K, Finv, V, X) of `forward_gains`; beta (n, C): the initial state's correction
-    to the reference of `filter_data`, whose vF and A come in. `r_{k-1} = C^T u_k + Phi_k^T
-    r_k` with the smoothing error `u_k = v_k / F_k - K_k^T Phi_k^T r_k`; the residual at knot k
-    is `ybar_k - yhat_k = (rho / W_k) u_k`. Unless costates is empty, A becomes the smoothed
-    states `a_k + P_k r_{k-1}` and costates (M, n, C) receives r_k, the costate of the interval
-    [s_k, s_{k+1}] (0 at the last knot): there the spline's control is
+    gains: (P, K, Finv, V, X) of `forward_gains`; beta (n, C), cols and A as for `filter_data`.
+    `r_{k-1} = C^T u_k + Phi_k^T r_k` with the smoothing error
+    `u_k = v_k / F_k - K_k^T Phi_k^T r_k`; the residual at knot k is
+    `ybar_k - yhat_k = (rho / W_k) u_k`. Unless costates is empty, A (M, n, C) becomes the
+    smoothed states `a_k + X_k beta + P_k r_{k-1}` and costates (M, n, C) receives r_k, the
+    costate of the interval [s_k, s_{k+1}] (0 at the last knot): there the spline's control is
     `u(t) = B^T e^{A^T (s_{k+1} - t)} r_k`.
     """
     P, K, Finv, V, X = gains
-    M, C = vF.shape
+    M, C = Y.shape[0], cols.shape[1]
     n = Phi.shape[1]
     G = starts.shape[0] - 1
     r = np.zeros((n, 1, C))
@@ -229,7 +244,7 @@ def smooth_data(Phi, gains, W, rho, starts, beta, vF, A, costates):  # pragma: n
         if store:
             for i in range(n):
                 for c in range(C):
-                    costates[k, i, c] = r[i, 0, c]
+                    costates[k, i, cols[1, c]] = r[i, 0, c]
         if k < M - 1:
             _phi_x(Phi, k, r, tmp, True)
             r, tmp = tmp, r
@@ -237,7 +252,7 @@ def smooth_data(Phi, gains, W, rho, starts, beta, vF, A, costates):  # pragma: n
             c0, c1 = starts[g], starts[g + 1]
             fi = Finv[k, g]
             for c in range(c0, c1):
-                u[c] = vF[k, c]
+                u[c] = (Y[k, cols[0, c]] - A[k, 0, cols[1, c]]) * fi
             for i in range(n):
                 ki, vi = K[k, i, g], V[k, i, g] * fi
                 for c in range(c0, c1):
@@ -253,5 +268,5 @@ def smooth_data(Phi, gains, W, rho, starts, beta, vF, A, costates):  # pragma: n
                     for j in range(n):
                         pij, xij = P[k, i, j, g], X[k, i, j, g]
                         for c in range(c0, c1):
-                            A[k, i, c] += pij * r[j, 0, c] + xij * beta[j, c]
+                            A[k, i, cols[1, c]] += pij * r[j, 0, c] + xij * beta[j, c]
     return rss

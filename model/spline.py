@@ -56,7 +56,8 @@ def _cells(mode: int | str | None, t: torch.Tensor, w: torch.Tensor) -> int | No
 
 def _check_counts(binned: Binned, n: int) -> None:
     """Every channel needs samples at more than n distinct knots (the free initial state)."""
-    counts = (binned.W > 0).sum(0)
+    W = binned.W
+    counts = (W[:, :1] > 0).sum(0).expand(W.shape[1]) if W.stride(1) == 0 else (W > 0).sum(0)
     if bool((counts <= n).any()):
         c = int(torch.nonzero(counts <= n)[0])
         raise ModelInputError(

@@ -26,13 +26,15 @@ from trajcheck.model import kalman
 from trajcheck.model.gramian import van_loan
 from trajcheck.model.solve import GcvStats
 
-#: Bytes of stored gains (P, K, V, Finv) per chunk of gain sets.
+#: Bytes of stored gains (P, K, V, X, Finv) per chunk of gain sets.
 _GAIN_BYTES = 1 << 27
+#: Columns (rho, channel pairs) per data pass of the GCV search.
+_COLUMNS = 256
 #: GCV search: decades below and above the scale `sum_k W_k K(s_k, s_k)`, the coarse step
 #: (decades), and how finely each of the two finer grids divides the one before.
 _GCV_BELOW, _GCV_ABOVE = 16.0, 1.0
-_GCV_COARSE_STEP = 1.0
-_GCV_REFINE = (5, 10)
+_GCV_COARSE_STEP = 2.0
+_GCV_REFINE = (5, 5)
 
 
 @dataclass(frozen=True)
@@ -72,6 +74,22 @@ def transitions(
     return Phi, Q
 
 
+class _Arena:
+    """Scratch arrays reused between the passes of one fit (fresh pages cost more than the
+    passes on a busy machine): `take(name, shape)` is a contiguous float64 array, overwritten
+    by the next `take` of the same name."""
+
+    def __init__(self) -> None:
+        self._flat: dict[str, np.ndarray] = {}
+
+    def take(self, name: str, shape: tuple[int, ...]) -> np.ndarray:
+        size = math.prod(shape)
+        flat = self._flat.get(name)
+        if flat is None or flat.shape[0] < size:
+            flat = self._flat[name] = np.empty(size)
+        return flat[:size].reshape(shape)
+
+
 @dataclass
 class _Problem:
     """One fit on the CPU: Phi, Q (M-1, n, n); groups (M, U) distinct weight columns; group
@@ -84,6 +102,7 @@ class _Problem:
     group: np.ndarray
     Y: np.ndarray
     ref: np.ndarray
+    arena: _Arena
 
     @property
     def n(self) -> int:
@@ -110,7 +129,7 @@ def weight_groups(W: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
 
     One comparison pass where every channel has the same weights (the usual case), else a sort.
     """
-    if bool((W[:, :1] == W).all()):
+    if W.stride(1) == 0 or bool((W[:, :1] == W).all()):
         return W[:, :1], torch.zeros(W.shape[1], dtype=torch.long, device=W.device)
     unique, inverse = torch.unique(W.T, dim=0, return_inverse=True)
     return unique.T, inverse
@@ -131,6 +150,7 @@ def _problem(knots: torch.Tensor, W: torch.Tensor, Y: torch.Tensor, A: torch.Ten
         group=group_np,
         Y=Yn,
         ref=ref,
+        arena=_Arena(),
     )
 
 
@@ -139,11 +159,9 @@ def _gains(prob: _Problem, cols: np.ndarray, rho: np.ndarray) -> _Gains:
     W = np.ascontiguousarray(prob.groups[:, cols])
     M, G = W.shape
     n = prob.n
-    P = np.empty((M, n, n, G))
-    K = np.empty((M, n, G))
-    Finv = np.empty((M, G))
-    V = np.empty((M, n, G))
-    X = np.empty((M, n, n, G))
+    take = prob.arena.take
+    P, X = take("P", (M, n, n, G)), take("X", (M, n, n, G))
+    K, V, Finv = take("K", (M, n, G)), take("V", (M, n, G)), take("Finv", (M, G))
     rho = np.ascontiguousarray(rho, dtype=np.float64)
     S = kalman.forward_gains(prob.Phi, prob.Q, W, rho, P, K, Finv, V, X)
     Sinv = np.linalg.inv(S.transpose(2, 0, 1)).transpose(1, 2, 0).copy()
@@ -151,35 +169,40 @@ def _gains(prob: _Problem, cols: np.ndarray, rho: np.ndarray) -> _Gains:
 
 
 def _smooth(
-    prob: _Problem, gains: _Gains, channels: np.ndarray, g_of: np.ndarray, store: bool
-) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
-    """Data passes of `channels` (Cs,) with gain sets g_of (Cs,): (rss (Cs,), states and
-    costates (M, n, Cs), None without store).
+    prob: _Problem,
+    gains: _Gains,
+    channels: np.ndarray,
+    g_of: np.ndarray,
+    out: tuple[np.ndarray, np.ndarray] | None,
+    dest: np.ndarray | None = None,
+) -> np.ndarray:
+    """Data passes of columns (Cs,): channel channels[c] with gain set g_of[c] (a channel may
+    come several times). Returns rss (Cs,). out: (states, costates) (M, n, *) to fill at
+    columns dest (Cs,), or None for the residuals only.
 
     One filter pass from the reference state gives the generalised least-squares initial
     state; the smoother pass applies it (the passes are linear in the initial state).
     """
     order = np.argsort(g_of, kind="stable")
-    chans, g_sorted = channels[order], g_of[order]
+    g_sorted = g_of[order]
     starts = np.searchsorted(g_sorted, np.arange(gains.W.shape[1] + 1)).astype(np.int64)
-    identity = chans.shape[0] == prob.Y.shape[1] and bool((chans == np.arange(len(chans))).all())
-    Y = prob.Y if identity else np.ascontiguousarray(prob.Y[:, chans])
-    M, C = Y.shape
-    n = prob.n
-    vF = np.empty((M, C))
-    states = np.empty((M if store else 0, n, C))
-    costates = np.empty((M if store else 0, n, C))
-    ref = np.ascontiguousarray(prob.ref[:, :, chans])
-    s = kalman.filter_data(prob.Phi, gains.K, gains.Finv, gains.V, Y, starts, ref, vF, states)
+    M, C, n = prob.Y.shape[0], channels.shape[0], prob.n
+    if out is None:
+        where = np.arange(C)
+        states, costates = prob.arena.take("A", (M, 1, C)), np.empty((0, n, C))
+    else:
+        where = dest[order]
+        states, costates = out
+    cols = np.ascontiguousarray(np.stack([channels[order], where]).astype(np.int64))
+    ref = np.ascontiguousarray(prob.ref[:, :, channels[order]])
+    args = (prob.Phi, gains.K, gains.Finv, gains.V, prob.Y, cols, starts)
+    s = kalman.filter_data(*args, ref, states)
     beta = -np.einsum("ijc,jc->ic", gains.Sinv[:, :, g_sorted], s)
     packed = (gains.P, gains.K, gains.Finv, gains.V, gains.X)
     rss = kalman.smooth_data(
-        prob.Phi, packed, gains.W, gains.rho, starts, beta, vF, states, costates
+        prob.Phi, packed, gains.W, gains.rho, starts, beta, prob.Y, cols, states, costates
     )
-    if not (order == np.arange(C)).all():
-        back = np.argsort(order)
-        rss, states, costates = rss[back], states[:, :, back], costates[:, :, back]
-    return (rss, states, costates) if store else (rss, None, None)
+    return rss[np.argsort(order)]
 
 
 def _gcv_score(
@@ -218,7 +241,7 @@ def _leverage(gains: _Gains, prob: _Problem) -> np.ndarray:
 def _chunks(prob: _Problem, count: int) -> list[slice]:
     """Slices of at most `_GAIN_BYTES` of stored gains each, over `count` gain sets."""
     M, n = prob.Y.shape[0], prob.n
-    per = max(1, _GAIN_BYTES // (8 * M * (n * n + 2 * n + 1)))
+    per = max(1, _GAIN_BYTES // (8 * M * (2 * n * n + 2 * n + 1)))
     return [slice(i, min(i + per, count)) for i in range(0, count, per)]
 
 
@@ -232,20 +255,13 @@ def _solve_fixed(
     keys = np.stack([prob.group[chans_all].astype(np.float64), rho], axis=1)
     sets, g_of = np.unique(keys, axis=0, return_inverse=True)
     g_of = g_of.reshape(-1)
-    parts = _chunks(prob, sets.shape[0])
-    states = costates = None
-    if len(parts) > 1:
-        states, costates = np.empty((M, prob.n, C)), np.empty((M, prob.n, C))
+    states, costates = np.empty((M, prob.n, C)), np.empty((M, prob.n, C))
     gcv = np.full(C, np.nan)
-    for part in parts:
+    for part in _chunks(prob, sets.shape[0]):
         gains = _gains(prob, sets[part, 0].astype(np.int64), sets[part, 1])
         mine = np.nonzero((g_of >= part.start) & (g_of < part.stop))[0]
         local = g_of[mine] - part.start
-        rss, st, co = _smooth(prob, gains, chans_all[mine], local, store=True)
-        if states is None:  # one chunk: every channel, in order
-            states, costates = st, co
-        else:
-            states[:, :, mine], costates[:, :, mine] = st, co
+        rss = _smooth(prob, gains, chans_all[mine], local, (states, costates), mine)
         if stats is not None:
             acc = _leverage(gains, prob)
             gcv[mine] = _gcv_score(prob, gains, local, rss, chans_all[mine], stats, acc)
@@ -261,18 +277,19 @@ def _scores(
     stats: GcvStats,
 ) -> np.ndarray:
     """GCV of `channels` (Cs,) of weight group u at rho = 10**exps (P,), where need (P, Cs)
-    says so (inf elsewhere): (P, Cs). The gains of all P values run as one batch."""
+    says so (inf elsewhere): (P, Cs). Gain sets run in batches; the data passes of every
+    (rho, channel) pair of a batch run as columns of one pass, `_COLUMNS` at a time."""
     out = np.full(need.shape, np.inf)
     rows = np.nonzero(need.any(1))[0]
     for part in _chunks(prob, rows.shape[0]):
         chosen = rows[part]
         gains = _gains(prob, np.full(chosen.shape[0], u), 10.0 ** exps[chosen])
         acc = _leverage(gains, prob)
-        for g, p in enumerate(chosen):
-            cols = np.nonzero(need[p])[0]
-            local = np.full(cols.shape[0], g)
-            rss, _, _ = _smooth(prob, gains, channels[cols], local, store=False)
-            out[p, cols] = _gcv_score(prob, gains, local, rss, channels[cols], stats, acc)
+        local, cols = np.nonzero(need[chosen])  # gain set within the batch, channel
+        for start in range(0, local.shape[0], _COLUMNS):
+            g, c = local[start : start + _COLUMNS], cols[start : start + _COLUMNS]
+            rss = _smooth(prob, gains, channels[c], g, None)
+            out[chosen[g], c] = _gcv_score(prob, gains, g, rss, channels[c], stats, acc)
     return out
 
 
@@ -281,7 +298,7 @@ def _search(
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """GCV minimum over log10 rho in [lo, hi] for channels (Cs,) of weight group u.
 
-    Three nested grids on one lattice: steps of about 1, 1/5 and 1/50 decade, each within one
+    Three nested grids on one lattice: steps of about 1, 1/5 and 1/25 decade, each within one
     step of the previous grid around every channel's best point (points are shared between
     channels, so one gain pass serves all that need it); then the vertex of the parabola
     through the best point and its neighbours. Returns (vertex exponent, best grid exponent,
