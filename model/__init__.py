@@ -10,8 +10,8 @@ from trajcheck.model.errors import (
     NotFittedError,
     RegistrationError,
 )
-from trajcheck.model.registration import RunsFit, fit_runs
-from trajcheck.model.spline import SmoothingSpline
+from trajcheck.model.registration import RunsFit, fit_registered, fit_runs
+from trajcheck.model.spline import SmoothingSpline, rho_for_bandwidth
 
 __all__ = [
     "ModelError",
@@ -22,5 +22,7 @@ __all__ = [
     "RegistrationError",
     "RunsFit",
     "SmoothingSpline",
+    "fit_registered",
     "fit_runs",
+    "rho_for_bandwidth",
 ]

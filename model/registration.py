@@ -69,6 +69,34 @@ class RunsFit:
         """Model time of run `run`'s own times t (N,) s -> (N,) s."""
         return self.scales_[run] * np.asarray(t, dtype=np.float64) + self.offsets_[run]
 
+    def refit_without(self, runs: Sequence[tuple[Any, Any]], leave_out: int) -> SmoothingSpline:
+        """The model without run `leave_out`, for leave-one-run-out (docs/method.md §2.9).
+
+        runs: the same runs `fit_runs` was given. Reuses what does not depend on the left-out
+        run's samples being in the fit: the other runs' registration (offsets_, scales_, so the
+        refit lives on this model's time axis) and the per-channel rho of the full fit; the
+        spline itself is exact for the remaining runs (order, knots, a and method as the full
+        fit). One fit, no registration rounds.
+        """
+        if not 0 <= leave_out < len(self.offsets_) or len(runs) != len(self.offsets_):
+            raise RegistrationError(
+                f"refit_without: leave_out={leave_out} with {len(runs)} runs, but this model was "
+                f"fitted on {len(self.offsets_)}"
+            )
+        keep = [r for r in range(len(runs)) if r != leave_out]
+        spl = self.spline
+        return fit_registered(
+            [runs[r] for r in keep],
+            self.offsets_[keep],
+            self.scales_[keep],
+            order=spl.order,
+            rho=spl.rho_,
+            a=spl.a,
+            knots=spl.knots,
+            method=spl.method,
+            device=spl.device_,
+        )
+
     def register(self, t: Any, Y: Any) -> tuple[float, float]:
         """Register a new run (t (N,) s, Y (N,) or (N, C), NaN = missing) against the model.
 
@@ -183,6 +211,41 @@ def _pooled_fit(
     return SmoothingSpline(**params).fit(t, Y if scale is None else Y / scale)
 
 
+@compute_threads()
+def fit_registered(
+    runs: Sequence[tuple[Any, Any]],
+    offsets: Any,
+    scales: Any = None,
+    *,
+    order: int = 2,
+    rho: float | str | Any = "auto",
+    a: Any = None,
+    knots: int | str | None = None,
+    method: str = "statespace",
+    rho_floor: float | Any | None = None,
+    device: str | torch.device | None = None,
+) -> SmoothingSpline:
+    """One spline through runs whose registration is known: run r's sample at t sits at model
+    time `scales[r] * t + offsets[r]` (scales None = 1). No registration rounds.
+
+    runs: (t (N_r,) s, Y (N_r, C)) pairs, NaN = missing; offsets, scales: (R,); the other
+    arguments as `SmoothingSpline` (rho may be the full fit's per-channel `rho_`). This is the
+    leave-one-run-out refit (`RunsFit.refit_without`): exact for its runs, on the given axis.
+    """
+    check_runs(runs)
+    dev = resolve_device(device)
+    data = [_as_run(t, Y, dev, f"runs[{r}]") for r, (t, Y) in enumerate(runs)]
+    offsets = np.asarray(offsets, dtype=np.float64).reshape(-1)
+    scales = np.ones_like(offsets) if scales is None else np.asarray(scales, np.float64)
+    if offsets.shape[0] != len(data) or scales.reshape(-1).shape[0] != len(data):
+        raise RegistrationError(
+            f"{len(data)} runs, but {offsets.shape[0]} offsets and {scales.size} scales"
+        )
+    params = {"order": order, "rho": rho, "a": a, "knots": knots, "method": method}
+    params |= {"rho_floor": rho_floor, "device": dev}
+    return _pooled_fit(data, offsets, scales.reshape(-1), params)
+
+
 def _register_all(
     data: list[_Run],
     channel_scale: torch.Tensor,
@@ -262,12 +325,15 @@ def fit_runs(
     time_scale: bool = False,
     n_iter: int = 4,
     device: str | torch.device | None = None,
+    method: str = "statespace",
+    rho_floor: float | Any | None = None,
 ) -> RunsFit:
     """Fit one model to several runs, registering them in time.
 
     runs: sequence of (t (N_r,) s, Y (N_r, C)), NaN in Y = missing for that channel; each run
-    has its own start, end and rate. order, rho, knots, device: as `SmoothingSpline` (rho refers
-    to the model axis = run 0's clock). register: estimate per-run offsets (else all 0).
+    has its own start, end and rate. order, rho, knots, device, method: as `SmoothingSpline`
+    (rho refers to the model axis = run 0's clock); rho_floor: as `SmoothingSpline`, for the
+    final fit. register: estimate per-run offsets (else all 0).
     max_offset_s: coarse search range of each run's offset against run 0, s. time_scale: also
     estimate a per-run time scale (Gauss-Newton only). n_iter: re-fit / re-register rounds.
 
@@ -279,7 +345,7 @@ def fit_runs(
     n_channels = check_runs(runs)
     dev = resolve_device(device)
     data = [_as_run(t, Y, dev, f"runs[{r}]") for r, (t, Y) in enumerate(runs)]
-    params = {"order": order, "rho": rho, "knots": knots, "device": dev}
+    params = {"order": order, "rho": rho, "knots": knots, "device": dev, "method": method}
     R = len(data)
     offsets, scales = np.zeros(R), np.ones(R)
     stacked = torch.cat([torch.where(r.w > 0, r.Y, torch.nan) for r in data])
@@ -292,7 +358,7 @@ def fit_runs(
         offsets, scales, history = _register_all(
             data, channel_scale, params, max_offset_s, time_scale, n_iter
         )
-    spline = _pooled_fit(data, offsets, scales, params)
+    spline = _pooled_fit(data, offsets, scales, {**params, "rho_floor": rho_floor})
     return RunsFit(
         spline=spline,
         offsets_=offsets,

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from trajcheck.model import RegistrationError, fit_runs
+from trajcheck.model import RegistrationError, SmoothingSpline, fit_registered, fit_runs
 from trajcheck.model.synthetic import make_runs
 
 
@@ -82,3 +82,30 @@ def test_missing_channel_samples_are_ignored() -> None:
     true = data.offsets - data.offsets[0]
     assert np.abs(res.offsets_ - true).max() < 0.002
     assert np.isfinite(res.spline.predict(np.linspace(1, 9, 50)).numpy()).all()
+
+
+def test_refit_without_a_run_reuses_rho_and_registration() -> None:
+    data = make_runs(5, n_channels=3, rates_hz=(200.0, 500.0), seed=6)
+    full = fit_runs(data.runs, knots=None, device="cpu")
+    for r in (0, 3):  # the gauge run too: the others keep their model times
+        loo = full.refit_without(data.runs, r)
+        keep = [j for j in range(5) if j != r]
+        # Exact for the remaining runs at the full fit's rho: the same as fitting their samples
+        # on their registered model times directly.
+        t = np.concatenate([full.model_time(j, data.runs[j][0]) for j in keep])
+        Y = np.concatenate([data.runs[j][1] for j in keep])
+        direct = SmoothingSpline(rho=full.spline.rho_.numpy(), device="cpu").fit(t, Y)
+        grid = np.linspace(2.0, 8.0, 500)
+        np.testing.assert_allclose(loo.predict(grid).numpy(), direct.predict(grid).numpy())
+        np.testing.assert_array_equal(loo.rho_.numpy(), full.spline.rho_.numpy())
+        # On the full model's axis: the curves agree within the samples' noise.
+        gap = np.abs(loo.predict(grid).numpy() - full.spline.predict(grid).numpy()).max(0)
+        assert np.all(gap < 2 * data.noise)
+    with pytest.raises(RegistrationError, match="leave_out=5 with 5 runs"):
+        full.refit_without(data.runs, 5)
+
+
+def test_fit_registered_checks_its_offsets() -> None:
+    data = make_runs(3, n_channels=2, rates_hz=(200.0, 300.0), seed=1)
+    with pytest.raises(RegistrationError, match="3 runs, but 2 offsets"):
+        fit_registered(data.runs, [0.0, 0.1], device="cpu")
