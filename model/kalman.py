@@ -181,38 +181,37 @@ def leverages(Phi, K, Finv, V, Sinv, W, rho, diag_out, store):  # pragma: no cov
 
 
 @njit(cache=True)
-def filter_data(Phi, K, Finv, V, Y, cols, starts, x0, A_out):  # pragma: no cover - compiled
+def filter_data(Phi, K, Finv, V, Y, cols, x0, A_out):  # pragma: no cover - compiled
     """Forward pass of the data from the reference initial states x0 (n, 1, C).
 
-    cols (2, C): column c is channel cols[0, c] of Y (a channel may come in several columns,
-    with other gain sets) and column cols[1, c] of the outputs; columns starts[g]..starts[g+1]-1
-    use gain set g. Fills A_out (M, m, *) with the first m components of the predicted states
-    a_k (m = n to keep the smoothed states, 1 when only the residuals are wanted) and returns
-    s (n, C) = `sum_k V_k v_k / F_k`, which gives the
-    initial state `x0 + beta`, `beta = -Sinv s`. From that initial state the innovations are
-    `v_k + V_k^T beta` and the predictions `a_k + X_k beta`: the passes are linear in the
-    initial state, so this one pass serves both.
+    cols (3, C): column c is channel cols[0, c] of Y, column cols[1, c] of the outputs and
+    uses gain set cols[2, c] (a channel may come in several columns, with other gain sets).
+    Fills A_out (M, m, *) with the first m components of the predicted states a_k (m = n to
+    keep the smoothed states, 1 when only the residuals are wanted) and returns s (n, C) =
+    `sum_k V_k v_k / F_k`, which gives the initial state `x0 + beta`, `beta = -Sinv s`. From
+    that initial state the innovations are `v_k + V_k^T beta` and the predictions
+    `a_k + X_k beta`: the passes are linear in the initial state, so this one pass serves both.
     """
     M, C = Y.shape[0], cols.shape[1]
     n = Phi.shape[1]
     m = A_out.shape[1]
-    G = starts.shape[0] - 1
     a = x0.copy()
     tmp = np.empty((n, 1, C))
     s = np.zeros((n, C))
     v = np.empty(C)
+    fv = np.empty(C)
     for k in range(M):
         for i in range(m):
             for c in range(C):
                 A_out[k, i, cols[1, c]] = a[i, 0, c]
-        for g in range(G):
-            for c in range(starts[g], starts[g + 1]):
-                v[c] = Y[k, cols[0, c]] - a[0, 0, c]
-            for i in range(n):
-                ki, vi = K[k, i, g], V[k, i, g] * Finv[k, g]
-                for c in range(starts[g], starts[g + 1]):
-                    s[i, c] += vi * v[c]
-                    a[i, 0, c] += ki * v[c]
+        for c in range(C):
+            v[c] = Y[k, cols[0, c]] - a[0, 0, c]
+            fv[c] = v[c] * Finv[k, cols[2, c]]
+        for i in range(n):
+            for c in range(C):
+                g = cols[2, c]
+                s[i, c] += V[k, i, g] * fv[c]
+                a[i, 0, c] += K[k, i, g] * v[c]
         if k < M - 1:
             _phi_x(Phi, k, a, tmp, False)
             a, tmp = tmp, a
@@ -220,7 +219,7 @@ def filter_data(Phi, K, Finv, V, Y, cols, starts, x0, A_out):  # pragma: no cove
 
 
 @njit(cache=True)
-def smooth_data(Phi, gains, W, rho, starts, beta, Y, cols, A, costates):  # pragma: no cover
+def smooth_data(Phi, gains, W, rho, beta, Y, cols, A, costates):  # pragma: no cover - compiled
     """Backward pass of the data: returns rss (C,), the weighted residual sum of squares.
 
     gains: (P, K, Finv, V, X) of `forward_gains`; beta (n, C), cols and A as for `filter_data`.
@@ -234,11 +233,11 @@ def smooth_data(Phi, gains, W, rho, starts, beta, Y, cols, A, costates):  # prag
     P, K, Finv, V, X = gains
     M, C = Y.shape[0], cols.shape[1]
     n = Phi.shape[1]
-    G = starts.shape[0] - 1
     r = np.zeros((n, 1, C))
     tmp = np.zeros((n, 1, C))
     rss = np.zeros(C)
     u = np.empty(C)
+    fi = np.empty(C)
     store = costates.shape[0] > 0
     for k in range(M - 1, -1, -1):
         if store:
@@ -248,25 +247,25 @@ def smooth_data(Phi, gains, W, rho, starts, beta, Y, cols, A, costates):  # prag
         if k < M - 1:
             _phi_x(Phi, k, r, tmp, True)
             r, tmp = tmp, r
-        for g in range(G):
-            c0, c1 = starts[g], starts[g + 1]
-            fi = Finv[k, g]
-            for c in range(c0, c1):
-                u[c] = (Y[k, cols[0, c]] - A[k, 0, cols[1, c]]) * fi
+        for c in range(C):
+            fi[c] = Finv[k, cols[2, c]]
+            u[c] = (Y[k, cols[0, c]] - A[k, 0, cols[1, c]]) * fi[c]
+        for i in range(n):
+            for c in range(C):
+                g = cols[2, c]
+                u[c] += V[k, i, g] * fi[c] * beta[i, c] - K[k, i, g] * r[i, 0, c]
+        for c in range(C):
+            r[0, 0, c] += u[c]
+            w = W[k, cols[2, c]]
+            if w > 0.0:
+                q = rho[cols[2, c]]
+                rss[c] += q * q * u[c] * u[c] / w
+        if store:
             for i in range(n):
-                ki, vi = K[k, i, g], V[k, i, g] * fi
-                for c in range(c0, c1):
-                    u[c] += vi * beta[i, c] - ki * r[i, 0, c]
-            for c in range(c0, c1):
-                r[0, 0, c] += u[c]
-            if W[k, g] > 0.0:
-                scale = rho[g] * rho[g] / W[k, g]
-                for c in range(c0, c1):
-                    rss[c] += scale * u[c] * u[c]
-            if store:
-                for i in range(n):
-                    for j in range(n):
-                        pij, xij = P[k, i, j, g], X[k, i, j, g]
-                        for c in range(c0, c1):
-                            A[k, i, cols[1, c]] += pij * r[j, 0, c] + xij * beta[j, c]
+                for j in range(n):
+                    for c in range(C):
+                        g = cols[2, c]
+                        A[k, i, cols[1, c]] += (
+                            P[k, i, j, g] * r[j, 0, c] + X[k, i, j, g] * beta[j, c]
+                        )
     return rss

@@ -27,7 +27,9 @@ from trajcheck.model.gramian import van_loan
 from trajcheck.model.solve import GcvStats
 
 #: Bytes of stored gains (P, K, V, X, Finv) per chunk of gain sets.
-_GAIN_BYTES = 1 << 27
+_GAIN_BYTES = 1 << 28
+#: GCV's rho is rounded to this many decades (channels then share gain sets).
+_RHO_STEP = 0.01
 #: Columns (rho, channel pairs) per data pass of the GCV search.
 _COLUMNS = 256
 #: GCV search: decades below and above the scale `sum_k W_k K(s_k, s_k)`, the coarse step
@@ -183,26 +185,21 @@ def _smooth(
     One filter pass from the reference state gives the generalised least-squares initial
     state; the smoother pass applies it (the passes are linear in the initial state).
     """
-    order = np.argsort(g_of, kind="stable")
-    g_sorted = g_of[order]
-    starts = np.searchsorted(g_sorted, np.arange(gains.W.shape[1] + 1)).astype(np.int64)
     M, C, n = prob.Y.shape[0], channels.shape[0], prob.n
     if out is None:
         where = np.arange(C)
         states, costates = prob.arena.take("A", (M, 1, C)), np.empty((0, n, C))
     else:
-        where = dest[order]
+        where = dest
         states, costates = out
-    cols = np.ascontiguousarray(np.stack([channels[order], where]).astype(np.int64))
-    ref = np.ascontiguousarray(prob.ref[:, :, channels[order]])
-    args = (prob.Phi, gains.K, gains.Finv, gains.V, prob.Y, cols, starts)
-    s = kalman.filter_data(*args, ref, states)
-    beta = -np.einsum("ijc,jc->ic", gains.Sinv[:, :, g_sorted], s)
+    cols = np.ascontiguousarray(np.stack([channels, where, g_of]).astype(np.int64))
+    ref = np.ascontiguousarray(prob.ref[:, :, channels])
+    s = kalman.filter_data(prob.Phi, gains.K, gains.Finv, gains.V, prob.Y, cols, ref, states)
+    beta = -np.einsum("ijc,jc->ic", gains.Sinv[:, :, g_of], s)
     packed = (gains.P, gains.K, gains.Finv, gains.V, gains.X)
-    rss = kalman.smooth_data(
-        prob.Phi, packed, gains.W, gains.rho, starts, beta, prob.Y, cols, states, costates
+    return kalman.smooth_data(
+        prob.Phi, packed, gains.W, gains.rho, beta, prob.Y, cols, states, costates
     )
-    return rss[np.argsort(order)]
 
 
 def _gcv_score(
@@ -362,6 +359,7 @@ def choose_rho(
     keys = np.stack([prob.group.astype(np.float64), floor_c], axis=1)
     searches, which = np.unique(keys, axis=0, return_inverse=True)
     vertex, grid, grid_score = np.empty(C), np.empty(C), np.empty(C)
+    bounds = np.empty((2, C))
     at_edge = np.zeros(C, dtype=bool)
     for j, (u, f) in enumerate(searches):
         chans = np.nonzero(which.reshape(-1) == j)[0]
@@ -370,7 +368,11 @@ def choose_rho(
         hi = max(top + _GCV_ABOVE, lo)
         found = _search(prob, int(u), chans, stats, lo, hi)
         vertex[chans], grid[chans], grid_score[chans], at_edge[chans] = found
-    rho = 10.0**vertex
+        bounds[:, chans] = np.array([[lo], [hi]])
+    # On a lattice of _RHO_STEP decades, so that channels with about the same rho share one
+    # gain set here and in every refit at these rho (GCV is flat there to ~1e-7).
+    snapped = np.clip(np.round(vertex / _RHO_STEP) * _RHO_STEP, bounds[0], bounds[1])
+    rho = 10.0**snapped
     states, costates, gcv = _solve_fixed(prob, rho, stats)
     worse = np.nonzero(~(gcv <= grid_score * (1.0 + 1e-12)))[0]
     if worse.shape[0]:
