@@ -52,18 +52,16 @@ def _phi_x(Phi, k, X, out, transpose):  # pragma: no cover - compiled
 
 
 @njit(cache=True)
-def _x_phi(X, Phi, k, out, transpose):  # pragma: no cover - compiled
-    """out[i, j, :] = sum_m X[i, m, :] Phi_k[m, j] (Phi_k^T with transpose); X (n, n, B)."""
+def _sandwich(Phi, k, X, tmp, tmp2, transpose):  # pragma: no cover - compiled
+    """X <- Phi_k X Phi_k^T (Phi_k^T X Phi_k with transpose) for symmetric X (n, n, B):
+    with Z = Phi_k X, `Phi_k X Phi_k^T = Phi_k Z^T`."""
     n, _, B = X.shape
+    _phi_x(Phi, k, X, tmp, transpose)
     for i in range(n):
         for j in range(n):
             for b in range(B):
-                out[i, j, b] = 0.0
-            for m in range(n):
-                p = Phi[k, j, m] if transpose else Phi[k, m, j]
-                if p != 0.0:
-                    for b in range(B):
-                        out[i, j, b] += X[i, m, b] * p
+                tmp2[i, j, b] = tmp[j, i, b]
+    _phi_x(Phi, k, tmp2, X, transpose)
 
 
 #: The regressor columns decay as the filter forgets the initial state (they start at 1);
@@ -96,7 +94,7 @@ def forward_gains(Phi, Q, W, rho, P_out, K_out, Finv_out, V_out, X_out):  # prag
     aX = np.zeros((n, n, G))
     for i in range(n):
         aX[i, i, :] = 1.0
-    tmp = np.empty((n, n, G))
+    tmp, tmp2 = np.empty((n, n, G)), np.empty((n, n, G))
     S = np.zeros((n, n, G))
     for k in range(M):
         for g in range(G):
@@ -116,8 +114,7 @@ def forward_gains(Phi, Q, W, rho, P_out, K_out, Finv_out, V_out, X_out):  # prag
                     # P - P e_0 e_0^T P / F, from the stored (predicted) copy
                     P[i, j, g] -= K_out[k, i, g] * P_out[k, 0, j, g]
         if k < M - 1:
-            _phi_x(Phi, k, P, tmp, False)
-            _x_phi(tmp, Phi, k, P, True)
+            _sandwich(Phi, k, P, tmp, tmp2, False)
             for i in range(n):
                 for j in range(n):
                     q = Q[k, i, j]
@@ -141,14 +138,13 @@ def leverages(Phi, K, Finv, V, Sinv, W, rho, diag_out, store):  # pragma: no cov
     n = Phi.shape[1]
     N = np.zeros((n, n, G))
     rX = np.zeros((n, n, G))
-    tmp = np.empty((n, n, G))
+    tmp, tmp2 = np.empty((n, n, G)), np.empty((n, n, G))
     u = np.empty((n, G))
     e = np.empty((n, G))
     out = np.zeros(G)
     for k in range(M - 1, -1, -1):
         if k < M - 1:  # N <- Phi^T N Phi, rX <- Phi^T rX (at k = M-1 both are 0)
-            _phi_x(Phi, k, N, tmp, True)
-            _x_phi(tmp, Phi, k, N, False)
+            _sandwich(Phi, k, N, tmp, tmp2, True)
             _phi_x(Phi, k, rX, tmp, True)
             _flush(tmp, rX)
         for i in range(n):
