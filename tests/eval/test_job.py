@@ -311,3 +311,38 @@ def test_score_records_the_lake_and_model_so_report_needs_nothing_else(tmp_path:
     assert doc["metrics"]["detection_rate"]["value"] == 1.0
     assert sorted(r["name"] for r in doc["runs"] if r["verdict"] == "anomalous") == ["bad.parquet"]
     assert any(p.suffix == ".png" for p in (tmp_path / "R" / "figures").iterdir())
+
+
+# -- what a model holds, and the report's first lines --------------------------------------------
+
+
+def test_info_and_the_report_header_say_what_the_model_was_fitted_on(tmp_path: Path) -> None:
+    from trajcheck.core.version import tool_version
+
+    work = work_folder(tmp_path)
+    run_job(load_job(work / "job.toml", work=work))
+    model = work / "night" / "walk.trajcheck"
+    lines = runner.invoke(app, ["info", str(model)]).stdout.splitlines()
+    rows = {line[:13].strip(): line[13:] for line in lines}
+    assert rows["model"] == str(model)
+    assert rows["fitted on"].startswith(
+        f"7 runs (scenario=normal) of lake {work / 'night' / 'lake'}"
+    )
+    assert rows["training"] == ", ".join(f"walk{k}.parquet" for k in range(7))
+    assert rows["channels"].startswith("3: l_leg_kny.position, l_leg_kny.velocity")
+    assert rows["rates"].startswith(
+        "false alarms 5 % of normal runs; per-sample tail probability 1 %"
+    )
+    assert rows["rule"].startswith("anomalous when a run statistic is over its threshold")
+    doc = json.loads(runner.invoke(app, ["info", str(model), "--json"]).stdout)
+    assert (doc["n_runs"], doc["where"], doc["groups"]) == (
+        7,
+        {"scenario": "normal"},
+        ["l_leg_kny"],
+    )
+    md = (work / "night" / "report" / "report.md").read_text().splitlines()
+    assert md[2].startswith(f"trajcheck {tool_version()}, report of ")
+    assert md[3].startswith(
+        "Model `walk.trajcheck`: fitted on 7 runs (scenario=normal), behaviour walk"
+    )
+    assert "3 channels in 1 groups" in md[3]
