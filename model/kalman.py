@@ -177,6 +177,21 @@ def leverages(Phi, K, Finv, V, Sinv, W, rho, diag_out, store):  # pragma: no cov
 
 
 @njit(cache=True)
+def _switches(cols):  # pragma: no cover - compiled
+    """(g0, shared, direct_in, direct_out) for cols (3, C): one gain set g0 for every column;
+    column c is channel c; column c is output c. Loop-invariant, so the loops get a plain,
+    vectorised version for the usual case."""
+    C = cols.shape[1]
+    g0 = cols[2, 0]
+    shared, direct_in, direct_out = True, True, True
+    for c in range(C):
+        shared = shared and cols[2, c] == g0
+        direct_in = direct_in and cols[0, c] == c
+        direct_out = direct_out and cols[1, c] == c
+    return g0, shared, direct_in, direct_out
+
+
+@njit(cache=True)
 def filter_data(Phi, K, Finv, V, Y, cols, x0, A_out):  # pragma: no cover - compiled
     """Forward pass of the data from the reference initial states x0 (n, 1, C).
 
@@ -196,16 +211,17 @@ def filter_data(Phi, K, Finv, V, Y, cols, x0, A_out):  # pragma: no cover - comp
     s = np.zeros((n, C))
     v = np.empty(C)
     fv = np.empty(C)
+    g0, shared, direct_in, direct_out = _switches(cols)
     for k in range(M):
         for i in range(m):
             for c in range(C):
-                A_out[k, i, cols[1, c]] = a[i, 0, c]
+                A_out[k, i, c if direct_out else cols[1, c]] = a[i, 0, c]
         for c in range(C):
-            v[c] = Y[k, cols[0, c]] - a[0, 0, c]
-            fv[c] = v[c] * Finv[k, cols[2, c]]
+            v[c] = Y[k, c if direct_in else cols[0, c]] - a[0, 0, c]
+            fv[c] = v[c] * Finv[k, g0 if shared else cols[2, c]]
         for i in range(n):
             for c in range(C):
-                g = cols[2, c]
+                g = g0 if shared else cols[2, c]
                 s[i, c] += V[k, i, g] * fv[c]
                 a[i, 0, c] += K[k, i, g] * v[c]
         if k < M - 1:
@@ -234,34 +250,39 @@ def smooth_data(Phi, gains, W, rho, beta, Y, cols, A, costates):  # pragma: no c
     rss = np.zeros(C)
     u = np.empty(C)
     fi = np.empty(C)
+    G = W.shape[1]
+    scale = np.empty(G)
     store = costates.shape[0] > 0
+    g0, shared, direct_in, direct_out = _switches(cols)
     for k in range(M - 1, -1, -1):
         if store:
             for i in range(n):
                 for c in range(C):
-                    costates[k, i, cols[1, c]] = r[i, 0, c]
+                    costates[k, i, c if direct_out else cols[1, c]] = r[i, 0, c]
         if k < M - 1:
             _phi_x(Phi, k, r, tmp, True)
             r, tmp = tmp, r
         for c in range(C):
-            fi[c] = Finv[k, cols[2, c]]
-            u[c] = (Y[k, cols[0, c]] - A[k, 0, cols[1, c]]) * fi[c]
+            g = g0 if shared else cols[2, c]
+            fi[c] = Finv[k, g]
+            d = c if direct_out else cols[1, c]
+            u[c] = (Y[k, c if direct_in else cols[0, c]] - A[k, 0, d]) * fi[c]
         for i in range(n):
             for c in range(C):
-                g = cols[2, c]
+                g = g0 if shared else cols[2, c]
                 u[c] += V[k, i, g] * fi[c] * beta[i, c] - K[k, i, g] * r[i, 0, c]
+        for g in range(G):  # (rho / W)^2 W, 0 where no sample
+            w = W[k, g]
+            scale[g] = rho[g] * rho[g] / w if w > 0.0 else 0.0
         for c in range(C):
             r[0, 0, c] += u[c]
-            w = W[k, cols[2, c]]
-            if w > 0.0:
-                q = rho[cols[2, c]]
-                rss[c] += q * q * u[c] * u[c] / w
+            rss[c] += scale[g0 if shared else cols[2, c]] * u[c] * u[c]
         if store:
             for i in range(n):
                 for j in range(n):
                     for c in range(C):
-                        g = cols[2, c]
-                        A[k, i, cols[1, c]] += (
+                        g = g0 if shared else cols[2, c]
+                        A[k, i, c if direct_out else cols[1, c]] += (
                             P[k, i, j, g] * r[j, 0, c] + X[k, i, j, g] * beta[j, c]
                         )
     return rss

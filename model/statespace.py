@@ -30,8 +30,6 @@ from trajcheck.model.solve import GcvStats
 _GAIN_BYTES = 1 << 28
 #: GCV's rho is rounded to this many decades (channels then share gain sets).
 _RHO_STEP = 0.01
-#: Columns (rho, channel pairs) per data pass of the GCV search.
-_COLUMNS = 256
 #: GCV search: decades below and above the scale `sum_k W_k K(s_k, s_k)`, the coarse step
 #: (decades), and how finely each of the two finer grids divides the one before.
 _GCV_BELOW, _GCV_ABOVE = 16.0, 1.0
@@ -274,19 +272,19 @@ def _scores(
     stats: GcvStats,
 ) -> np.ndarray:
     """GCV of `channels` (Cs,) of weight group u at rho = 10**exps (P,), where need (P, Cs)
-    says so (inf elsewhere): (P, Cs). Gain sets run in batches; the data passes of every
-    (rho, channel) pair of a batch run as columns of one pass, `_COLUMNS` at a time."""
+    says so (inf elsewhere): (P, Cs). Gain sets run in batches, then one data pass per rho
+    over the channels that need it."""
     out = np.full(need.shape, np.inf)
     rows = np.nonzero(need.any(1))[0]
     for part in _chunks(prob, rows.shape[0]):
         chosen = rows[part]
         gains = _gains(prob, np.full(chosen.shape[0], u), 10.0 ** exps[chosen])
         acc = _leverage(gains, prob)
-        local, cols = np.nonzero(need[chosen])  # gain set within the batch, channel
-        for start in range(0, local.shape[0], _COLUMNS):
-            g, c = local[start : start + _COLUMNS], cols[start : start + _COLUMNS]
-            rss = _smooth(prob, gains, channels[c], g, None)
-            out[chosen[g], c] = _gcv_score(prob, gains, g, rss, channels[c], stats, acc)
+        for g, p in enumerate(chosen):  # one gain set a pass: its loops run vectorised
+            c = np.nonzero(need[p])[0]
+            local = np.full(c.shape[0], g)
+            rss = _smooth(prob, gains, channels[c], local, None)
+            out[p, c] = _gcv_score(prob, gains, local, rss, channels[c], stats, acc)
     return out
 
 
