@@ -66,27 +66,36 @@ def _sandwich(Phi, k, X, tmp, tmp2, transpose):  # pragma: no cover - compiled
 
 #: The regressor columns decay as the filter forgets the initial state (they start at 1);
 #: below this they are 0, not denormal numbers, which are ~100x slower to compute with.
-_TINY = 1e-150
+_TINY = 1e-20
 
 
 @njit(cache=True)
 def _flush(X, out):  # pragma: no cover - compiled
-    """out = X with entries below _TINY in magnitude set to 0; X (n, m2, B)."""
+    """out = X, with each column X[:, j, b] whose entries are all below _TINY in magnitude set
+    to 0 (a whole column, so that its dynamics are not cut). Returns whether any is left."""
     n, m2, B = X.shape
-    for i in range(n):
-        for j in range(m2):
-            for b in range(B):
-                x = X[i, j, b]
-                out[i, j, b] = x if abs(x) > _TINY else 0.0
+    left = False
+    for j in range(m2):
+        for b in range(B):
+            big = 0.0
+            for i in range(n):
+                big = max(big, abs(X[i, j, b]))
+            keep = big > _TINY
+            for i in range(n):
+                out[i, j, b] = X[i, j, b] if keep else 0.0
+            left = left or keep
+    return left
 
 
 @njit(cache=True)
 def forward_gains(Phi, Q, W, rho, P_out, K_out, Finv_out, V_out, X_out):  # pragma: no cover
     """Covariance filter from a known x_0, with the n regressor columns carried along.
 
-    Fills P_out, K_out, Finv_out, V_out (module docstring) and X_out (M, n, n, G), the
-    predicted states of the regressor columns. Returns S (n, n, G), the information
-    `sum_k V_k V_k^T / F_k` about the free initial state.
+    Fills P_out, K_out, Finv_out and, for the first kX knots, V_out and X_out (M, n, n, G),
+    the predicted states of the regressor columns (module docstring). The columns are the
+    filter's memory of the initial state: they start at 1 and decay; below _TINY they are 0,
+    and from knot kX on all of them are (V and X are not written there). Returns (S (n, n, G),
+    the information `sum_k V_k V_k^T / F_k` about the free initial state, kX).
     """
     M, G = W.shape
     n = Phi.shape[1]
@@ -96,21 +105,29 @@ def forward_gains(Phi, Q, W, rho, P_out, K_out, Finv_out, V_out, X_out):  # prag
         aX[i, i, :] = 1.0
     tmp, tmp2 = np.empty((n, n, G)), np.empty((n, n, G))
     S = np.zeros((n, n, G))
+    kX = M
     for k in range(M):
         for g in range(G):
             w = W[k, g]
             Finv_out[k, g] = 1.0 / (P[0, 0, g] + rho[g] / w) if w > 0.0 else 0.0
         P_out[k] = P
-        X_out[k] = aX
         for i in range(n):
             for g in range(G):
                 K_out[k, i, g] = P[i, 0, g] * Finv_out[k, g]
-                V_out[k, i, g] = -aX[0, i, g]
+        live = k < kX
+        if live:
+            X_out[k] = aX
+            for i in range(n):
+                for g in range(G):
+                    V_out[k, i, g] = -aX[0, i, g]
+            for i in range(n):
+                for j in range(n):
+                    for g in range(G):
+                        S[i, j, g] += V_out[k, i, g] * V_out[k, j, g] * Finv_out[k, g]
+                        aX[i, j, g] += K_out[k, i, g] * V_out[k, j, g]
         for i in range(n):
             for j in range(n):
                 for g in range(G):
-                    S[i, j, g] += V_out[k, i, g] * V_out[k, j, g] * Finv_out[k, g]
-                    aX[i, j, g] += K_out[k, i, g] * V_out[k, j, g]
                     # P - P e_0 e_0^T P / F, from the stored (predicted) copy
                     P[i, j, g] -= K_out[k, i, g] * P_out[k, 0, j, g]
         if k < M - 1:
@@ -120,19 +137,21 @@ def forward_gains(Phi, Q, W, rho, P_out, K_out, Finv_out, V_out, X_out):  # prag
                     q = Q[k, i, j]
                     for g in range(G):
                         P[i, j, g] += q
-            _phi_x(Phi, k, aX, tmp, False)
-            _flush(tmp, aX)
-    return S
+            if live:
+                _phi_x(Phi, k, aX, tmp, False)
+                if not _flush(tmp, aX):
+                    kX = k + 1
+    return S, kX
 
 
 @njit(cache=True)
-def leverages(Phi, K, Finv, V, Sinv, W, rho, diag_out, store):  # pragma: no cover - compiled
+def leverages(Phi, K, Finv, V, kX, Sinv, W, rho, diag_out, store):  # pragma: no cover
     """Backward pass for the smoother matrix: returns (G,) `sum_k (1 - S_kk)` over observed knots.
 
     With the free x_0, `1 - S_kk = (rho / W_k) (D_k - e_k^T Sinv e_k)` where `D_k = (V^-1)_kk`
     (the variance of the smoothing error, recursion N) and e_k the smoothing errors of the
-    regressor columns (recursion rX). Sinv (n, n, G): inverse of `forward_gains`' S. With
-    store, diag_out (M, G) receives S_kk (0 where W = 0).
+    regressor columns (recursion rX, 0 from knot kX on, where V is). Sinv (n, n, G): inverse
+    of `forward_gains`' S. With store, diag_out (M, G) receives S_kk (0 where W = 0).
     """
     M, G = W.shape
     n = Phi.shape[1]
@@ -143,18 +162,21 @@ def leverages(Phi, K, Finv, V, Sinv, W, rho, diag_out, store):  # pragma: no cov
     e = np.empty((n, G))
     out = np.zeros(G)
     for k in range(M - 1, -1, -1):
+        live = k < kX
         if k < M - 1:  # N <- Phi^T N Phi, rX <- Phi^T rX (at k = M-1 both are 0)
             _sandwich(Phi, k, N, tmp, tmp2, True)
-            _phi_x(Phi, k, rX, tmp, True)
-            _flush(tmp, rX)
+            if live:
+                _phi_x(Phi, k, rX, tmp, True)
+                _flush(tmp, rX)
         for i in range(n):
             for g in range(G):
                 u[i, g] = 0.0
-                e[i, g] = V[k, i, g] * Finv[k, g]
+                e[i, g] = V[k, i, g] * Finv[k, g] if live else 0.0
             for j in range(n):
                 for g in range(G):
                     u[i, g] += N[i, j, g] * K[k, j, g]
-                    e[i, g] -= K[k, j, g] * rX[j, i, g]
+                    if live:
+                        e[i, g] -= K[k, j, g] * rX[j, i, g]
         for g in range(G):
             ku = 0.0
             for i in range(n):
@@ -178,25 +200,40 @@ def leverages(Phi, K, Finv, V, Sinv, W, rho, diag_out, store):  # pragma: no cov
 
 @njit(cache=True)
 def _switches(cols):  # pragma: no cover - compiled
-    """(g0, shared, direct_in, direct_out) for cols (3, C): one gain set g0 for every column;
-    column c is channel c; column c is output c. Loop-invariant, so the loops get a plain,
-    vectorised version for the usual case."""
+    """How each row of cols (3, C) runs: (base (3,), kind (3,)) with kind 1 for the constant
+    base (one gain set for every column), 2 for base + c (consecutive), 0 for neither. The
+    kinds are loop-invariant, so the loops get plain, vectorised versions for the usual cases."""
     C = cols.shape[1]
-    g0 = cols[2, 0]
-    shared, direct_in, direct_out = True, True, True
-    for c in range(C):
-        shared = shared and cols[2, c] == g0
-        direct_in = direct_in and cols[0, c] == c
-        direct_out = direct_out and cols[1, c] == c
-    return g0, shared, direct_in, direct_out
+    base = np.empty(3, dtype=np.int64)
+    kind = np.empty(3, dtype=np.int64)
+    for row in range(3):
+        b = cols[row, 0]
+        const, consec = True, True
+        for c in range(C):
+            const = const and cols[row, c] == b
+            consec = consec and cols[row, c] == b + c
+        base[row] = b
+        kind[row] = 1 if const else (2 if consec else 0)
+    return base, kind
+
+
+@njit(inline="always")
+def _at(cols, row, c, base, kind):  # pragma: no cover - compiled
+    """cols[row, c], from its run (`_switches`) where it has one."""
+    if kind[row] == 1:
+        return base[row]
+    if kind[row] == 2:
+        return base[row] + c
+    return cols[row, c]
 
 
 @njit(cache=True)
-def filter_data(Phi, K, Finv, V, Y, cols, x0, A_out):  # pragma: no cover - compiled
+def filter_data(Phi, K, Finv, V, kX, Y, cols, x0, A_out):  # pragma: no cover - compiled
     """Forward pass of the data from the reference initial states x0 (n, 1, C).
 
     cols (3, C): column c is channel cols[0, c] of Y, column cols[1, c] of the outputs and
     uses gain set cols[2, c] (a channel may come in several columns, with other gain sets).
+    kX: the knot from which V is 0 (`forward_gains`).
     Fills A_out (M, m, *) with the first m components of the predicted states a_k (m = n to
     keep the smoothed states, 1 when only the residuals are wanted) and returns s (n, C) =
     `sum_k V_k v_k / F_k`, which gives the initial state `x0 + beta`, `beta = -Sinv s`. From
@@ -211,19 +248,20 @@ def filter_data(Phi, K, Finv, V, Y, cols, x0, A_out):  # pragma: no cover - comp
     s = np.zeros((n, C))
     v = np.empty(C)
     fv = np.empty(C)
-    g0, shared, direct_in, direct_out = _switches(cols)
+    base, kind = _switches(cols)
     for k in range(M):
         for i in range(m):
             for c in range(C):
-                A_out[k, i, c if direct_out else cols[1, c]] = a[i, 0, c]
+                A_out[k, i, _at(cols, 1, c, base, kind)] = a[i, 0, c]
         for c in range(C):
-            v[c] = Y[k, c if direct_in else cols[0, c]] - a[0, 0, c]
-            fv[c] = v[c] * Finv[k, g0 if shared else cols[2, c]]
+            v[c] = Y[k, _at(cols, 0, c, base, kind)] - a[0, 0, c]
+            fv[c] = v[c] * Finv[k, _at(cols, 2, c, base, kind)]
         for i in range(n):
+            if k < kX:  # V is 0 from kX on
+                for c in range(C):
+                    s[i, c] += V[k, i, _at(cols, 2, c, base, kind)] * fv[c]
             for c in range(C):
-                g = g0 if shared else cols[2, c]
-                s[i, c] += V[k, i, g] * fv[c]
-                a[i, 0, c] += K[k, i, g] * v[c]
+                a[i, 0, c] += K[k, i, _at(cols, 2, c, base, kind)] * v[c]
         if k < M - 1:
             _phi_x(Phi, k, a, tmp, False)
             a, tmp = tmp, a
@@ -231,10 +269,11 @@ def filter_data(Phi, K, Finv, V, Y, cols, x0, A_out):  # pragma: no cover - comp
 
 
 @njit(cache=True)
-def smooth_data(Phi, gains, W, rho, beta, Y, cols, A, costates):  # pragma: no cover - compiled
+def smooth_data(Phi, gains, W, rho, beta, Y, cols, A, costates):  # pragma: no cover
     """Backward pass of the data: returns rss (C,), the weighted residual sum of squares.
 
-    gains: (P, K, Finv, V, X) of `forward_gains`; beta (n, C), cols and A as for `filter_data`.
+    gains: (P, K, Finv, V, X, kX) of `forward_gains`; beta (n, C), cols and A as for
+    `filter_data`.
     `r_{k-1} = C^T u_k + Phi_k^T r_k` with the smoothing error
     `u_k = v_k / F_k - K_k^T Phi_k^T r_k`; the residual at knot k is
     `ybar_k - yhat_k = (rho / W_k) u_k`. Unless costates is empty, A (M, n, C) becomes the
@@ -242,7 +281,7 @@ def smooth_data(Phi, gains, W, rho, beta, Y, cols, A, costates):  # pragma: no c
     costate of the interval [s_k, s_{k+1}] (0 at the last knot): there the spline's control is
     `u(t) = B^T e^{A^T (s_{k+1} - t)} r_k`.
     """
-    P, K, Finv, V, X = gains
+    P, K, Finv, V, X, kX = gains
     M, C = Y.shape[0], cols.shape[1]
     n = Phi.shape[1]
     r = np.zeros((n, 1, C))
@@ -253,36 +292,40 @@ def smooth_data(Phi, gains, W, rho, beta, Y, cols, A, costates):  # pragma: no c
     G = W.shape[1]
     scale = np.empty(G)
     store = costates.shape[0] > 0
-    g0, shared, direct_in, direct_out = _switches(cols)
+    base, kind = _switches(cols)
     for k in range(M - 1, -1, -1):
         if store:
             for i in range(n):
                 for c in range(C):
-                    costates[k, i, c if direct_out else cols[1, c]] = r[i, 0, c]
+                    costates[k, i, _at(cols, 1, c, base, kind)] = r[i, 0, c]
         if k < M - 1:
             _phi_x(Phi, k, r, tmp, True)
             r, tmp = tmp, r
         for c in range(C):
-            g = g0 if shared else cols[2, c]
+            g = _at(cols, 2, c, base, kind)
             fi[c] = Finv[k, g]
-            d = c if direct_out else cols[1, c]
-            u[c] = (Y[k, c if direct_in else cols[0, c]] - A[k, 0, d]) * fi[c]
+            d = _at(cols, 1, c, base, kind)
+            u[c] = (Y[k, _at(cols, 0, c, base, kind)] - A[k, 0, d]) * fi[c]
+        live = k < kX  # V and X are 0 from kX on
         for i in range(n):
             for c in range(C):
-                g = g0 if shared else cols[2, c]
-                u[c] += V[k, i, g] * fi[c] * beta[i, c] - K[k, i, g] * r[i, 0, c]
+                g = _at(cols, 2, c, base, kind)
+                u[c] -= K[k, i, g] * r[i, 0, c]
+                if live:
+                    u[c] += V[k, i, g] * fi[c] * beta[i, c]
         for g in range(G):  # (rho / W)^2 W, 0 where no sample
             w = W[k, g]
             scale[g] = rho[g] * rho[g] / w if w > 0.0 else 0.0
         for c in range(C):
             r[0, 0, c] += u[c]
-            rss[c] += scale[g0 if shared else cols[2, c]] * u[c] * u[c]
+            rss[c] += scale[_at(cols, 2, c, base, kind)] * u[c] * u[c]
         if store:
             for i in range(n):
                 for j in range(n):
                     for c in range(C):
-                        g = g0 if shared else cols[2, c]
-                        A[k, i, c if direct_out else cols[1, c]] += (
-                            P[k, i, j, g] * r[j, 0, c] + X[k, i, j, g] * beta[j, c]
-                        )
+                        g = _at(cols, 2, c, base, kind)
+                        d = _at(cols, 1, c, base, kind)
+                        A[k, i, d] += P[k, i, j, g] * r[j, 0, c]
+                        if live:
+                            A[k, i, d] += X[k, i, j, g] * beta[j, c]
     return rss

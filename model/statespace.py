@@ -121,6 +121,7 @@ class _Gains:
     Finv: np.ndarray
     V: np.ndarray
     X: np.ndarray
+    kX: int  # noqa: N815 - the knot from which V and X are 0 (kalman.forward_gains)
     Sinv: np.ndarray
 
 
@@ -163,9 +164,9 @@ def _gains(prob: _Problem, cols: np.ndarray, rho: np.ndarray) -> _Gains:
     P, X = take("P", (M, n, n, G)), take("X", (M, n, n, G))
     K, V, Finv = take("K", (M, n, G)), take("V", (M, n, G)), take("Finv", (M, G))
     rho = np.ascontiguousarray(rho, dtype=np.float64)
-    S = kalman.forward_gains(prob.Phi, prob.Q, W, rho, P, K, Finv, V, X)
+    S, kX = kalman.forward_gains(prob.Phi, prob.Q, W, rho, P, K, Finv, V, X)
     Sinv = np.linalg.inv(S.transpose(2, 0, 1)).transpose(1, 2, 0).copy()
-    return _Gains(W=W, rho=rho, P=P, K=K, Finv=Finv, V=V, X=X, Sinv=Sinv)
+    return _Gains(W=W, rho=rho, P=P, K=K, Finv=Finv, V=V, X=X, kX=int(kX), Sinv=Sinv)
 
 
 def _smooth(
@@ -192,9 +193,11 @@ def _smooth(
         states, costates = out
     cols = np.ascontiguousarray(np.stack([channels, where, g_of]).astype(np.int64))
     ref = np.ascontiguousarray(prob.ref[:, :, channels])
-    s = kalman.filter_data(prob.Phi, gains.K, gains.Finv, gains.V, prob.Y, cols, ref, states)
+    s = kalman.filter_data(
+        prob.Phi, gains.K, gains.Finv, gains.V, gains.kX, prob.Y, cols, ref, states
+    )
     beta = -np.einsum("ijc,jc->ic", gains.Sinv[:, :, g_of], s)
-    packed = (gains.P, gains.K, gains.Finv, gains.V, gains.X)
+    packed = (gains.P, gains.K, gains.Finv, gains.V, gains.X, gains.kX)
     return kalman.smooth_data(
         prob.Phi, packed, gains.W, gains.rho, beta, prob.Y, cols, states, costates
     )
@@ -225,6 +228,7 @@ def _leverage(gains: _Gains, prob: _Problem) -> np.ndarray:
         gains.K,
         gains.Finv,
         gains.V,
+        gains.kX,
         gains.Sinv,
         gains.W,
         gains.rho,
@@ -248,8 +252,12 @@ def _solve_fixed(
     chans_all = np.arange(prob.Y.shape[1]) if channels is None else channels
     M, C = prob.Y.shape[0], chans_all.shape[0]
     keys = np.stack([prob.group[chans_all].astype(np.float64), rho], axis=1)
-    sets, g_of = np.unique(keys, axis=0, return_inverse=True)
-    g_of = g_of.reshape(-1)
+    sets, first, g_of = np.unique(keys, axis=0, return_index=True, return_inverse=True)
+    # Number the gain sets in channel order: distinct rho per channel then runs 0, 1, 2, ...
+    # along the channels, which the passes read without gathering.
+    rank = np.empty(first.shape[0], dtype=np.int64)
+    rank[np.argsort(first, kind="stable")] = np.arange(first.shape[0])
+    sets, g_of = sets[np.argsort(rank)], rank[g_of.reshape(-1)]
     states, costates = np.empty((M, prob.n, C)), np.empty((M, prob.n, C))
     gcv = np.full(C, np.nan)
     for part in _chunks(prob, sets.shape[0]):
@@ -441,7 +449,7 @@ def smoother_diagonal(
     gains = _gains(prob, np.zeros(1, dtype=np.int64), np.array([float(rho)]))
     diag = np.zeros((knots.shape[0], 1))
     kalman.leverages(
-        prob.Phi, gains.K, gains.Finv, gains.V, gains.Sinv, gains.W, gains.rho, diag, True
+        prob.Phi, gains.K, gains.Finv, gains.V, gains.kX, gains.Sinv, gains.W, gains.rho, diag, True
     )
     return torch.as_tensor(diag[:, 0], device=W.device)
 
