@@ -64,8 +64,9 @@ def _sandwich(Phi, k, X, tmp, tmp2, transpose):  # pragma: no cover - compiled
     _phi_x(Phi, k, tmp2, X, transpose)
 
 
-#: The regressor columns decay as the filter forgets the initial state (they start at 1);
-#: below this they are 0, not denormal numbers, which are ~100x slower to compute with.
+#: The regressor columns decay as the filter forgets the initial state (they start at 1): a
+#: column whose entries are all below this is 0. That changes nothing above rounding, keeps
+#: denormal numbers (~100x slower) out, and ends the stored columns early (kX).
 _TINY = 1e-20
 
 
