@@ -328,10 +328,11 @@ def _search(
             at_edge = (best == 0) | (best == lattice.shape[0] - 1)
     cols = np.arange(channels.shape[0])
     i0, i2 = np.clip(best - 1, 0, None), np.clip(best + 1, None, lattice.shape[0] - 1)
-    f0, f1, f2 = (np.log(score[i, cols]) for i in (i0, best, i2))
-    curv = f0 - 2.0 * f1 + f2
-    ok = (i0 < best) & (best < i2) & np.isfinite(f0 + f1 + f2) & (curv > 0)
-    shift = np.where(ok, 0.5 * (f0 - f2) / np.where(ok, curv, 1.0), 0.0)
+    with np.errstate(divide="ignore", invalid="ignore"):  # a perfect fit scores 0
+        f0, f1, f2 = (np.log(score[i, cols]) for i in (i0, best, i2))
+        curv = f0 - 2.0 * f1 + f2
+        ok = (i0 < best) & (best < i2) & np.isfinite(f0 + f1 + f2) & (curv > 0)
+        shift = np.where(ok, 0.5 * (f0 - f2) / np.where(ok, curv, 1.0), 0.0)
     step = lattice[1] - lattice[0] if lattice.shape[0] > 1 else 0.0
     vertex = lattice[best] + step * np.clip(shift, -1.0, 1.0)
     return vertex, lattice[best], score[best, cols], at_edge

@@ -194,6 +194,28 @@ def test_a_channel_without_signal_is_flagged_at_the_top(rng: np.random.Generator
         assert fit.gcv_at_edge_.tolist() == [False, True], method
 
 
+def test_late_start_constant_and_noise_free_channels(rng: np.random.Generator) -> None:
+    # A channel whose samples start late and stop early (its first sample is the filter's
+    # reference), a constant one (GCV scores 0 everywhere) and a noise-free one: as the dense
+    # path, with the edge flags where GCV runs to the end of its range, and no warnings.
+    t = np.sort(rng.uniform(0.0, 5.0, 300))
+    Y = np.stack([np.full(300, 2.5), np.sin(t) + 0.01 * rng.standard_normal(300), np.cos(t)], 1)
+    Y[(t < 1.0) | (t > 4.2), 1] = np.nan
+    fits = [
+        SmoothingSpline(rho="auto", method=m, device="cpu").fit(t, Y)
+        for m in ("statespace", "dense")
+    ]
+    assert fits[0].gcv_at_edge_.tolist() == fits[1].gcv_at_edge_.tolist() == [True, False, True]
+    grid = np.linspace(-1.0, 6.0, 200)
+    np.testing.assert_allclose(fits[0].predict(grid).numpy()[:, 0], 2.5, rtol=1e-12)
+    ratio = float(fits[0].rho_[1] / fits[1].rho_[1])
+    assert abs(np.log10(ratio)) < 0.02
+    fixed = [
+        SmoothingSpline(rho=1e-3, method=m, device="cpu").fit(t, Y) for m in ("statespace", "dense")
+    ]
+    assert _rel(fixed[0].predict(grid).numpy(), fixed[1].predict(grid).numpy()) < 1e-8
+
+
 def test_general_a_state_form_matches_its_own_null_space(rng: np.random.Generator) -> None:
     # a = (-4, 0): with rho -> inf the fit is A sin 2t + B cos 2t, also beyond the data.
     t = np.sort(rng.uniform(0.0, 5.0, 80))
