@@ -20,6 +20,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from trajcheck.model.binning import bin_samples
 from trajcheck.model.errors import RegistrationError
 from trajcheck.model.spline import SmoothingSpline
 from trajcheck.model.threads import compute_threads
@@ -264,9 +265,14 @@ def _register_all(
     offsets, scales = np.zeros(R), np.ones(R)
     unit = torch.ones_like(channel_scale)
     first = data[0]
-    cells = min(_REFERENCE_CELLS, int(torch.unique(first.t).numel()) - 1)
+    cells = max(min(_REFERENCE_CELLS, int(torch.unique(first.t).numel()) - 1), params["order"] + 1)
+    usable = _fittable(first, cells, params["order"])
+    if not bool(usable.all()):
+        # Channels run 0 lacks (or barely has) cannot shape its reference: register on the rest.
+        data = [_Run(t=r.t, Y=r.Y[:, usable], w=r.w[:, usable]) for r in data]
+        first, channel_scale, unit = data[0], channel_scale[usable], unit[usable]
     Z0 = torch.where(first.w > 0, first.Y, torch.nan) / channel_scale
-    coarse_params = {**params, "rho": "auto", "knots": max(cells, params["order"] + 1)}
+    coarse_params = {**params, "rho": "auto", "knots": cells}
     reference = SmoothingSpline(**coarse_params).fit(first.t, Z0)
     shared_rho = float(torch.median(reference.rho_))
     if Z0.shape[1] > _REGISTRATION_CHANNELS:
@@ -296,6 +302,19 @@ def _register_all(
         if np.max(np.abs(offsets - previous)) < 1e-6:
             break
     return offsets, scales, history
+
+
+def _fittable(run: _Run, cells: int, order: int) -> torch.Tensor:
+    """(C,) bool: channels with samples in more than `order` of the run's binned knots (what a
+    fit on `cells` cells needs). RegistrationError where there is none."""
+    binned = bin_samples(run.t, run.Y, run.w, cells, scatter=False)
+    usable = (binned.W > 0).sum(0) > order
+    if not bool(usable.any()):
+        raise RegistrationError(
+            f"runs[0] has no channel with samples at more than {order} distinct times; it cannot "
+            "be the reference of the registration"
+        )
+    return usable
 
 
 def _best_channels(

@@ -109,3 +109,14 @@ def test_fit_registered_checks_its_offsets() -> None:
     data = make_runs(3, n_channels=2, rates_hz=(200.0, 300.0), seed=1)
     with pytest.raises(RegistrationError, match="3 runs, but 2 offsets"):
         fit_registered(data.runs, [0.0, 0.1], device="cpu")
+
+
+def test_a_channel_missing_in_run_0_does_not_fail_the_fit() -> None:
+    data = make_runs(4, n_channels=3, rates_hz=(200.0, 500.0), seed=8)
+    runs = [(t, Y.copy()) for t, Y in data.runs]
+    runs[0][1][:, 1] = np.nan  # run 0 never saw channel 1
+    res = fit_runs(runs, knots=600, device="cpu")
+    assert np.abs(res.offsets_ - (data.offsets - data.offsets[0])).max() < 0.002
+    s = np.linspace(2.0, 8.0, 300)
+    model = res.spline.predict(s - data.offsets[0]).numpy()
+    assert np.all(np.abs(model - data.truth(s)).max(0) < data.noise * 3)  # channel 1 too
