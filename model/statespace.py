@@ -23,6 +23,7 @@ import numpy as np
 import torch
 
 from trajcheck.model import kalman
+from trajcheck.model.binning import bin_samples
 from trajcheck.model.gramian import van_loan
 from trajcheck.model.solve import GcvStats
 
@@ -35,6 +36,12 @@ _RHO_STEP = 0.01
 _GCV_BELOW, _GCV_ABOVE = 16.0, 1.0
 _GCV_COARSE_STEP = 2.0
 _GCV_REFINE = (5, 5)
+#: The last (exact) grid moves at most this many times to hold the minimum inside it.
+_GCV_MOVES = 6
+#: GCV on more knots than this runs its first two grids on a binned copy (`_PROXY_CELLS`
+#: cells of the knots, §2.7), whose minimum is close; the last grid and the choice are exact.
+_PROXY_KNOTS = 16_000
+_PROXY_CELLS = 2_000
 
 
 @dataclass(frozen=True)
@@ -103,6 +110,7 @@ class _Problem:
     Y: np.ndarray
     ref: np.ndarray
     arena: _Arena
+    source: tuple[torch.Tensor, torch.Tensor, torch.Tensor | None]  # knots, Y, A as given
 
     @property
     def n(self) -> int:
@@ -152,7 +160,25 @@ def _problem(knots: torch.Tensor, W: torch.Tensor, Y: torch.Tensor, A: torch.Ten
         Y=Yn,
         ref=ref,
         arena=_Arena(),
+        source=(knots, Y, A),
     )
+
+
+def _proxy(
+    prob: _Problem, u: int, channels: np.ndarray, stats: GcvStats
+) -> tuple[_Problem, GcvStats] | None:
+    """The channels (Cs,) of weight group u binned into `_PROXY_CELLS` cells, with the GCV
+    statistics of their raw samples (N and the scatter no spline removes), or None where the
+    problem is small enough to search exactly throughout."""
+    knots, Y, A = prob.source
+    if knots.shape[0] <= _PROXY_KNOTS:
+        return None
+    w = torch.as_tensor(prob.groups[:, u : u + 1], device=knots.device)
+    cols = torch.as_tensor(channels, device=knots.device)
+    binned = bin_samples(knots, Y[:, cols] * (w > 0), w, _PROXY_CELLS)
+    within = binned.rss_within.cpu().numpy() + stats.rss_within[channels]
+    proxy_stats = GcvStats(stats.n_raw[channels], within)
+    return _problem(binned.knots, binned.W, binned.Y, A, prob.n), proxy_stats
 
 
 def _gains(prob: _Problem, cols: np.ndarray, rho: np.ndarray) -> _Gains:
@@ -297,36 +323,62 @@ def _scores(
 
 
 def _search(
-    prob: _Problem, u: int, channels: np.ndarray, stats: GcvStats, lo: float, hi: float
+    prob: _Problem,
+    u: int,
+    channels: np.ndarray,
+    stats: GcvStats,
+    bounds: tuple[float, float],
+    proxy: tuple[_Problem, GcvStats] | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """GCV minimum over log10 rho in [lo, hi] for channels (Cs,) of weight group u.
+    """GCV minimum over log10 rho in bounds (lo, hi) for channels (Cs,) of weight group u.
 
-    Three nested grids on one lattice: steps of about 1, 1/5 and 1/25 decade, each within one
+    Three nested grids on one lattice: steps of about 2, 2/5 and 2/25 decades, each within one
     step of the previous grid around every channel's best point (points are shared between
     channels, so one gain pass serves all that need it); then the vertex of the parabola
-    through the best point and its neighbours. Returns (vertex exponent, best grid exponent,
-    its score, at_edge), each (Cs,); at_edge where the coarse minimum is the first or last
-    point of the range.
+    through the best point and its neighbours. proxy: (problem, stats) of the same channels
+    binned (weight group 0, channels 0..Cs-1), on which the first two grids run; the last
+    grid, which moves until the minimum is inside it, and the choice are always exact.
+    Returns (vertex exponent, best grid exponent, its score, at_edge), each (Cs,); at_edge
+    where the coarse minimum is the first or last point of the range.
     """
+    lo, hi = bounds
     coarse = max(1, math.ceil((hi - lo) / _GCV_COARSE_STEP))
     per = _GCV_REFINE[0] * _GCV_REFINE[1]
     lattice = np.linspace(lo, hi, coarse * per + 1)
-    score = np.full((lattice.shape[0], channels.shape[0]), np.inf)
+    Cs = channels.shape[0]
+    rough = (prob, u, channels, stats) if proxy is None else (proxy[0], 0, np.arange(Cs), proxy[1])
+    score = np.full((lattice.shape[0], Cs), np.inf)
     index = np.arange(lattice.shape[0])[:, None]
-    spacings = (per, _GCV_REFINE[1], 1)
-    best = np.zeros(channels.shape[0], dtype=np.int64)
-    at_edge = np.zeros(channels.shape[0], dtype=bool)
-    for level, spacing in enumerate(spacings):
+    best = np.zeros(Cs, dtype=np.int64)
+    for level, spacing in enumerate((per, _GCV_REFINE[1])):
         need = index % spacing == 0
         if level:
-            need = need & (np.abs(index - best[None, :]) <= spacings[level - 1])
-        need = need & ~np.isfinite(score)
-        found = _scores(prob, u, lattice, need, channels, stats)
-        score = np.where(need, found, score)
+            need = need & (np.abs(index - best[None, :]) <= per)
+        found = _scores(rough[0], rough[1], lattice, need & ~np.isfinite(score), rough[2], rough[3])
+        score = np.where(np.isfinite(found), found, score)
         best = np.argmin(score, axis=0)
         if not level:
             at_edge = (best == 0) | (best == lattice.shape[0] - 1)
-    cols = np.arange(channels.shape[0])
+    exact = score if proxy is None else np.full(score.shape, np.inf)
+    centre, top = best, lattice.shape[0] - 1
+    for _ in range(_GCV_MOVES):
+        need = (np.abs(index - centre[None, :]) <= _GCV_REFINE[1]) & ~np.isfinite(exact)
+        if not need.any():
+            break
+        found = _scores(prob, u, lattice, need, channels, stats)
+        exact = np.where(need, found, exact)
+        best = np.argmin(exact, axis=0)
+        moved = (np.abs(best - centre) == _GCV_REFINE[1]) & (best > 0) & (best < top)
+        centre = np.where(moved, best, centre)
+    return (*_vertex(lattice, exact, best), at_edge)
+
+
+def _vertex(
+    lattice: np.ndarray, score: np.ndarray, best: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(vertex of the parabola in log GCV through best and its neighbours, lattice[best], the
+    best score), each (Cs,); the grid point where there is no parabola opening upwards."""
+    cols = np.arange(score.shape[1])
     i0, i2 = np.clip(best - 1, 0, None), np.clip(best + 1, None, lattice.shape[0] - 1)
     with np.errstate(divide="ignore", invalid="ignore"):  # a perfect fit scores 0
         f0, f1, f2 = (np.log(score[i, cols]) for i in (i0, best, i2))
@@ -335,7 +387,7 @@ def _search(
         shift = np.where(ok, 0.5 * (f0 - f2) / np.where(ok, curv, 1.0), 0.0)
     step = lattice[1] - lattice[0] if lattice.shape[0] > 1 else 0.0
     vertex = lattice[best] + step * np.clip(shift, -1.0, 1.0)
-    return vertex, lattice[best], score[best, cols], at_edge
+    return vertex, lattice[best], score[best, cols]
 
 
 def gcv_scale(A: torch.Tensor | None, n: int, s: torch.Tensor, W: torch.Tensor) -> torch.Tensor:
@@ -373,7 +425,7 @@ def choose_rho(
         top = math.log10(float(scale[int(u)]))
         lo = top - _GCV_BELOW if f <= 0 else max(top - _GCV_BELOW, math.log10(f))
         hi = max(top + _GCV_ABOVE, lo)
-        found = _search(prob, int(u), chans, stats, lo, hi)
+        found = _search(prob, int(u), chans, stats, (lo, hi), _proxy(prob, int(u), chans, stats))
         vertex[chans], grid[chans], grid_score[chans], at_edge[chans] = found
         bounds[:, chans] = np.array([[lo], [hi]])
     # On a lattice of _RHO_STEP decades, so that channels with about the same rho share one

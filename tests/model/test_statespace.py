@@ -228,3 +228,22 @@ def test_general_a_state_form_matches_its_own_null_space(rng: np.random.Generato
     assert np.abs(spl.predict(far).numpy() - expected).max() < 1e-4
     assert spl.a_ is not None
     torch.testing.assert_close(spl.a_, companion(torch.tensor([-4.0, 0.0], dtype=torch.float64)))
+
+
+def test_gcv_bracketed_on_a_binned_copy_chooses_as_the_exact_search(
+    rng: np.random.Generator, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # Beyond 16k knots the first two GCV grids run on 2000 binned cells; the last grid and the
+    # choice are exact, so the result is the exact search's.
+    import trajcheck.model.statespace as ss
+
+    data = make_runs(3, n_channels=3, rates_hz=(1000.0, 1000.0), seed=4)
+    t, Y = data.pooled()
+    Y[(t > 3.0) & (t < 3.4), 1] = np.nan  # a weight group of its own
+    assert t.shape[0] > ss._PROXY_KNOTS
+    bracketed = SmoothingSpline(rho="auto", device="cpu").fit(t, Y)
+    monkeypatch.setattr(ss, "_PROXY_KNOTS", 10**9)
+    exact = SmoothingSpline(rho="auto", device="cpu").fit(t, Y)
+    np.testing.assert_allclose(bracketed.rho_.numpy(), exact.rho_.numpy(), rtol=1e-12)
+    np.testing.assert_allclose(bracketed.gcv_.numpy(), exact.gcv_.numpy(), rtol=1e-12)
+    assert bracketed.gcv_at_edge_.tolist() == exact.gcv_at_edge_.tolist() == [False] * 3
