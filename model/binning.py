@@ -67,11 +67,15 @@ def bin_samples(
 def _exact_knots(t: torch.Tensor, Y: torch.Tensor, w: torch.Tensor, scatter: bool) -> Binned:
     """One knot per distinct time: summed weights, weighted means, scatter of the ties.
 
-    Times that are already strictly increasing are the knots as they are (no sort, no sums);
-    W is then a view of w (stride 0 across channels when they share the weights).
+    Distinct times are the knots as they are, sorted (no sums); W is then a view of w (stride 0
+    across channels when they share the weights).
     """
     C = Y.shape[1]
     n_raw = (w > 0).sum(0).to(t.dtype).expand(C)
+    if t.shape[0] > 1 and not bool((t[1:] > t[:-1]).all()):
+        order = torch.argsort(t)
+        if bool((t[order[1:]] > t[order[:-1]]).all()):  # distinct, only unsorted (pooled runs)
+            t, Y, w = t[order], Y[order], w[order]
     if t.shape[0] < 2 or bool((t[1:] > t[:-1]).all()):
         zero = torch.zeros(C, dtype=t.dtype, device=t.device)
         return Binned(knots=t, W=w.expand(t.shape[0], C), Y=Y, n_raw=n_raw, rss_within=zero)
