@@ -49,7 +49,6 @@ from trajcheck.eval.detect.local_stats import (
     hotelling_quantile,
     local_stats,
     tail_counts,
-    tail_segments,
     tail_table,
 )
 from trajcheck.eval.detect.projection import project
@@ -99,7 +98,6 @@ class Detector:
       sample_calibration: "loo" (the sample p-values mapped through the share of the training
         runs' leave-one-out samples that were as extreme, per group) or "model" (the F law
         as it is). docs/method.md §5.5.
-      tail_segment_s: length of the segments of model time with a tail table each.
       min_runs: least contributing runs for a judgement ("auto" = max(d + 2, ceil(R / 2))).
       false_alarm_rate: share of normal runs the run rule may flag.
       run_rule: "conformal" (rank among the leave-one-out statistics, rate guaranteed
@@ -136,7 +134,6 @@ class Detector:
         floor_fraction: float = 0.1,
         sample_alpha: float = 0.01,
         sample_calibration: str = "loo",
-        tail_segment_s: float = 2.0,
         min_runs: str | int = "auto",
         # the run decision and its calibration
         false_alarm_rate: float = 0.05,
@@ -164,7 +161,6 @@ class Detector:
         self.floor_fraction = floor_fraction
         self.sample_alpha = sample_alpha
         self.sample_calibration = sample_calibration
-        self.tail_segment_s = tail_segment_s
         self.min_runs = min_runs
         self.false_alarm_rate = false_alarm_rate
         self.run_rule = run_rule
@@ -194,7 +190,6 @@ class Detector:
         "floor_fraction",
         "sample_alpha",
         "sample_calibration",
-        "tail_segment_s",
         "min_runs",
         "false_alarm_rate",
         "run_rule",
@@ -289,10 +284,6 @@ class Detector:
         if self.sample_calibration not in ("loo", "model"):
             raise TrainingDataError(
                 f"sample_calibration {self.sample_calibration!r}: expected 'loo' or 'model'"
-            )
-        if not (isinstance(self.tail_segment_s, int | float) and self.tail_segment_s > 0):
-            raise TrainingDataError(
-                f"tail_segment_s {self.tail_segment_s!r}: expected a positive number of seconds"
             )
         if self.shrinkage != "auto" and not (
             isinstance(self.shrinkage, int | float) and 0.0 <= self.shrinkage <= 1.0
@@ -412,7 +403,7 @@ class Detector:
             )
         )
         self.loo_statistics_, tail = self._leave_one_out(data, self.offsets_, self.scales_, sums)
-        self.stats_ = self.stats_.with_tail(torch.as_tensor(tail), self.tail_segment_s)
+        self.stats_ = self.stats_.with_tail(torch.as_tensor(tail))
         self.calibration_: RunCalibration = calibrate_runs(
             self.loo_statistics_,
             self.false_alarm_rate,
@@ -551,25 +542,18 @@ class Detector:
         sums: CellSums,
     ) -> tuple[np.ndarray, np.ndarray]:
         """(R, 2) run statistics (window, whole-run) of each run scored without it, and the
-        (S, G, J) sample tail table of all runs' leave-one-out scores, per segment of model
-        time of `tail_segment_s` and group (docs/method.md §5.5, §6.2).
+        (G, J) sample tail table of all runs' leave-one-out scores (docs/method.md §5.5, §6.2).
 
         With sample_calibration "loo", run r's sample scores go through the tail table of the
         other runs' leave-one-out scores before its run statistics are taken (the same step a
         new run takes through the table of all R); with "model" the table is the identity.
         """
-        lo, hi = self.support_
-        n_seg = max(math.ceil((hi - lo) / self.tail_segment_s - 1e-9), 1)
-        scored, segments = [], []
+        scored = []
         for r, (t, y) in enumerate(data):
             model = self._loo_model(r, data, offsets, scales, sums)
             rs = score_run(model, torch.tensor(t).to(model.mean.device), torch.tensor(y))
             scored.append(rs.group_score)
-            segments.append(tail_segments(rs.s_model, lo, self.tail_segment_s, n_seg))
-        counts = [
-            tail_counts(sc, self.sample_alpha, seg, n_seg)
-            for sc, seg in zip(scored, segments, strict=True)
-        ]
+        counts = [tail_counts(sc, self.sample_alpha) for sc in scored]
         total_c = sum(c for c, _ in counts)
         total_n = sum(n for _, n in counts)
         loo = self.sample_calibration == "loo"
@@ -577,11 +561,11 @@ class Detector:
         for r, ((t, _), sc) in enumerate(zip(data, scored, strict=True)):
             if loo:
                 table = tail_table(total_c - counts[r][0], total_n - counts[r][1])
-                sc = calibrated_score(sc, table, self.sample_alpha, segments[r])
+                sc = calibrated_score(sc, table, self.sample_alpha)
             window = run_statistic(t, sc, window_s=self.smooth_s, cap=self.cap).value
             out[r] = window, run_mean_statistic(sc, cap=self.cap)[0]
         G = scored[0].shape[1]
-        ident = np.log(np.tile(TAIL_KNOTS, (n_seg, G, 1)))
+        ident = np.log(np.tile(TAIL_KNOTS, (G, 1)))
         return out, tail_table(total_c, total_n) if loo else ident
 
     def _scoring_model(self, curve: GridCurve, stats: LocalStats | None) -> ScoringModel:

@@ -20,10 +20,10 @@ floor), so a distance is never negative.
 
 The F law assumes Gaussian run offsets; gait runs are not (late in a walk a few runs end in
 another posture). So the tail is checked against the training runs themselves: every training
-run, scored leave-one-out, gives per group and segment of model time the share of its samples
-below each tail probability; `tail_table` turns these shares into a monotone map from the
-model's p to the share of leave-one-out samples that were at least as extreme near the same
-phase (a rank, as conformal p-values are), and `calibrated_score` applies it (§5.5).
+run, scored leave-one-out, gives per group the share of its samples below each tail
+probability; `tail_table` turns these shares into a monotone map from the model's p to the
+share of leave-one-out samples that were at least as extreme (a rank, as conformal p-values
+are), and `calibrated_score` applies it (docs/method.md §5.5).
 """
 
 from __future__ import annotations
@@ -55,7 +55,6 @@ __all__ = [
     "predictive_score",
     "shrinkage_intensity",
     "tail_counts",
-    "tail_segments",
     "tail_table",
     "wishart_dof",
 ]
@@ -86,10 +85,9 @@ class LocalStats:
     precision: (K, G, d, d) its inverse. n_runs: (K, G) runs with samples in the window.
     n_total: runs the statistics were built from. dof: (K, G) effective Wishart degrees of
     freedom of cov (Nel-van der Merwe); dof_channel: (K, G, d) each channel's own (Satterthwaite);
-    shrinkage: (K, G) the correlation shrinkage intensity of B used at each node. tail: (S, G, J)
-    log of the calibrated tail probability at each of TAIL_KNOTS per segment of model time and
-    group (`tail_table`; log TAIL_KNOTS = the model's p unchanged). tail_h: segment length,
-    seconds; segment k covers [s0 + k tail_h, s0 + (k + 1) tail_h), the last one to the end.
+    shrinkage: (K, G) the correlation shrinkage intensity of B used at each node. tail: (G, J)
+    log of the calibrated tail probability at each of TAIL_KNOTS (`tail_table`; log TAIL_KNOTS
+    = the model's p unchanged).
     """
 
     s0: float
@@ -103,7 +101,6 @@ class LocalStats:
     dof_channel: torch.Tensor
     shrinkage: torch.Tensor
     tail: torch.Tensor
-    tail_h: float
 
     def to(self, device: torch.device | str | None) -> LocalStats:
         """The same statistics with their tensors on `device`."""
@@ -119,16 +116,11 @@ class LocalStats:
             self.dof_channel.to(device),
             self.shrinkage.to(device),
             self.tail.to(device),
-            self.tail_h,
         )
 
-    def with_tail(self, tail: torch.Tensor, tail_h: float) -> LocalStats:
-        """The same statistics with the tail table `tail` (S, G, J) of segments tail_h s long."""
-        return replace(self, tail=tail.to(self.mean.device), tail_h=float(tail_h))
-
-    def tail_segment(self, s: np.ndarray) -> np.ndarray:
-        """(N,) tail-table segment of model times s (N,) seconds (`tail_segments`)."""
-        return tail_segments(s, self.s0, self.tail_h, self.tail.shape[0])
+    def with_tail(self, tail: torch.Tensor) -> LocalStats:
+        """The same statistics with the tail table `tail` (G, J) (`tail_table`)."""
+        return replace(self, tail=tail.to(self.mean.device))
 
     def node(self, s: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Nearest node index of model times `s` (any shape) and whether s is on the grid."""
@@ -368,10 +360,10 @@ def local_stats(
     nw = mom.within_dof[..., None].expand_as(vb[..., 0, 0])
     dof_channel = wishart_dof([(vb, nb), (vw, nw)])
     cov, precision = _positive_definite(between + mom.within, floor)
-    tail = torch.as_tensor(np.log(TAIL_KNOTS)).expand(1, mu.shape[1], -1).clone()
+    tail = torch.as_tensor(np.log(TAIL_KNOTS)).expand(mu.shape[1], -1).clone()
     return LocalStats(
         sums.s0, sums.h, mu, cov, precision, mom.n_runs, int(keep.sum()), dof, dof_channel, lam,
-        tail, sums.h * mu.shape[0],
+        tail,
     )  # fmt: skip
 
 
@@ -431,31 +423,16 @@ def predictive_score(d2: np.ndarray, dof: np.ndarray, d: np.ndarray, beta: float
     return out
 
 
-def tail_segments(s: np.ndarray, s0: float, tail_h: float, n_segments: int) -> np.ndarray:
-    """(N,) segment index floor((s - s0) / tail_h) of model times s, clipped to the table."""
-    k = np.floor((np.asarray(s, dtype=np.float64) - s0) / tail_h)
-    return np.clip(np.nan_to_num(k, nan=0.0), 0, n_segments - 1).astype(np.int64)
+def tail_counts(score: np.ndarray, beta: float) -> tuple[np.ndarray, np.ndarray]:
+    """Per group, how many known samples have p <= each TAIL_KNOTS value, and how many are known.
 
-
-def tail_counts(
-    score: np.ndarray, beta: float, segment: np.ndarray, n_segments: int
-) -> tuple[np.ndarray, np.ndarray]:
-    """Per segment and group, how many known samples have p <= each TAIL_KNOTS value.
-
-    score: (N, G) sample scores log(p) / log(beta) of one run, NaN = unknown; segment: (N,)
-    each sample's segment (`tail_segments`). Returns (counts (S, G, J), known (S, G)); the
-    counts of several runs add up (leave-one-out: subtract).
+    score: (N, G) sample scores log(p) / log(beta) of one run, NaN = unknown. Returns
+    (counts (G, J), known (G,)); the counts of several runs add up (leave-one-out: subtract).
     """
     limit = np.log(TAIL_KNOTS) / np.log(beta)  # p <= knot  <=>  score >= limit
-    hit = np.nan_to_num(score, nan=-np.inf)[:, :, None] >= limit[None, None, :] - 1e-12
-    G, J = score.shape[1], TAIL_KNOTS.size
-    counts = np.zeros((n_segments, G, J), dtype=np.int64)
-    known = np.zeros((n_segments, G), dtype=np.int64)
-    for k in np.unique(segment):
-        rows = segment == k
-        counts[k] = hit[rows].sum(0)
-        known[k] = np.isfinite(score[rows]).sum(0)
-    return counts, known
+    sc = np.nan_to_num(score, nan=-np.inf)
+    counts = (sc[:, :, None] >= limit[None, None, :] - 1e-12).sum(0)
+    return counts, np.isfinite(score).sum(0)
 
 
 def tail_table(counts: np.ndarray, known: np.ndarray) -> np.ndarray:
@@ -480,27 +457,22 @@ def tail_table(counts: np.ndarray, known: np.ndarray) -> np.ndarray:
     return np.where(known[..., None] > 0, table, ident)
 
 
-def calibrated_score(
-    score: np.ndarray, tail: np.ndarray, beta: float, segment: np.ndarray
-) -> np.ndarray:
-    """Sample scores (N, G) with p mapped through their segment's and group's tail table.
+def calibrated_score(score: np.ndarray, tail: np.ndarray, beta: float) -> np.ndarray:
+    """Sample scores (N, G) with p mapped through each group's tail table (G, J).
 
-    tail: (S, G, J) (`tail_table`); segment: (N,) each sample's segment. Between knots the
-    map is linear in log p; below the last knot it keeps the model's slope (p scaled by the last
-    knot's ratio), so scores stay ordered as the model's are. NaN stays NaN (unknown). Returns
-    log(p_cal) / log(beta).
+    Between knots the map is linear in log p; below the last knot it keeps the model's
+    slope (p scaled by the last knot's ratio), so scores stay ordered as the model's are.
+    NaN stays NaN (unknown). Returns log(p_cal) / log(beta).
     """
     lb = np.log(beta)
     lk = np.log(TAIL_KNOTS)
     out = np.full(score.shape, np.nan)
-    for k in np.unique(segment):
-        rows = np.flatnonzero(segment == k)
-        for g in range(score.shape[1]):
-            x = score[rows, g]
-            ok = np.isfinite(x)
-            lp = x[ok] * lb
-            y = np.interp(-lp, -lk, tail[k, g])
-            deep = lp < lk[-1]
-            y[deep] = tail[k, g, -1] + (lp[deep] - lk[-1])
-            out[rows[ok], g] = np.minimum(y, 0.0) / lb
+    for g in range(score.shape[1]):
+        x = score[:, g]
+        ok = np.isfinite(x)
+        lp = x[ok] * lb
+        y = np.interp(-lp, -lk, tail[g])
+        deep = lp < lk[-1]
+        y[deep] = tail[g, -1] + (lp[deep] - lk[-1])
+        out[ok, g] = np.minimum(y, 0.0) / lb
     return out

@@ -62,12 +62,7 @@ def _header(det: Detector) -> dict[str, Any]:
         "n_runs": det.n_runs_,
         "min_runs": det.min_runs_,
         "curve": {"s0": det.curve_.s0, "h": det.curve_.h},
-        "stats": {
-            "s0": det.stats_.s0,
-            "h": det.stats_.h,
-            "n_total": det.stats_.n_total,
-            "tail_h": det.stats_.tail_h,
-        },
+        "stats": {"s0": det.stats_.s0, "h": det.stats_.h, "n_total": det.stats_.n_total},
         "calibration": det.calibration_.as_dict(),
     }
 
@@ -205,7 +200,6 @@ def _build(
             tensors["stats.dof_channel"],
             tensors["stats.shrinkage"],
             tensors["stats.tail"],
-            float(head["stats"]["tail_h"]),
         )
         det.calibration_ = RunCalibration.from_dict(head["calibration"])
         det.columns_ = tensors["groups.columns"]

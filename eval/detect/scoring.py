@@ -136,8 +136,7 @@ def score_run(model: ScoringModel, t: torch.Tensor, y: torch.Tensor) -> RunScore
     ratio_np = predictive_score(
         np.where(known_np, d2.cpu().numpy(), np.nan), dof_np, n_present.cpu().numpy(), model.beta
     )
-    segment = st.tail_segment(tm.cpu().numpy())
-    ratio_np = calibrated_score(ratio_np, st.tail.cpu().numpy(), model.beta, segment)  # §5.5
+    ratio_np = calibrated_score(ratio_np, st.tail.cpu().numpy(), model.beta)  # §5.5 tail
     channel_excess = _channel_excess(model, node, g_idx, u, known_np)
     score, label, group_label = _labels(ratio_np)
     t_np = t.cpu().numpy()

@@ -27,7 +27,6 @@ from trajcheck.eval.detect.local_stats import (
     predictive_score,
     shrinkage_intensity,
     tail_counts,
-    tail_segments,
     tail_table,
     wishart_dof,
 )
@@ -471,50 +470,40 @@ def test_tail_table_maps_p_to_the_share_of_leave_one_out_samples_as_extreme(
     rng: np.random.Generator,
 ) -> None:
     beta = 0.01
-
-    # Segment 0: the model's p is 10x too small in the tail (P(p < a) = 10 a for a < 0.01);
-    # segment 1: calibrated already. Group 1 is calibrated in both.
-    def draw(n: int) -> tuple[np.ndarray, np.ndarray]:
-        u = rng.uniform(size=(n, 2))
-        seg = np.arange(n) % 2
-        p = np.where((u < 0.1) & (seg[:, None] == 0), u / 10, u)
-        p[:, 1] = u[:, 1]
-        return np.log(p) / np.log(beta), seg
-
-    score, seg = draw(400_000)
-    score[:10:2, 0] = np.nan  # unknown samples are not counted
-    halves = [tail_counts(score[:200_000], beta, seg[:200_000], 2),
-              tail_counts(score[200_000:], beta, seg[200_000:], 2)]  # fmt: skip
+    # The model's p is 10x too small in the tail: P(p < a) = 10 a for a < 0.01.
+    u = rng.uniform(size=(200_000, 2))
+    p = np.where(u < 0.1, u / 10, u)
+    p[:, 1] = u[:, 1]  # group 1 is calibrated already
+    score = np.log(p) / np.log(beta)
+    score[:5, 0] = np.nan  # unknown samples are not counted
+    halves = [tail_counts(score[:100_000], beta), tail_counts(score[100_000:], beta)]
     counts = halves[0][0] + halves[1][0]
     known = halves[0][1] + halves[1][1]
-    np.testing.assert_array_equal(known, [[199_995, 200_000], [200_000, 200_000]])
+    np.testing.assert_array_equal(known, [199_995, 200_000])
     table = tail_table(counts, known)
-    assert table.shape == (2, 2, TAIL_KNOTS.size)
-    assert (table[:, :, 0] == 0.0).all()  # p <= 1: every sample
-    assert np.all(np.diff(table, axis=-1) <= 0)  # monotone
+    assert table[0, 0] == 0.0  # p <= 1: every sample
+    assert np.all(np.diff(table, axis=1) <= 0)  # monotone
     # Past the deepest knot a sample reached: the model's p times the ratio there, not flat.
     lk = np.log(TAIL_KNOTS)
-    last = int(np.flatnonzero(counts[1, 1] > 0).max())
+    last = int(np.flatnonzero(counts[1] > 0).max())
     assert last < TAIL_KNOTS.size - 1
-    np.testing.assert_allclose(table[1, 1, last:] - table[1, 1, last], lk[last:] - lk[last])
+    np.testing.assert_allclose(table[1, last:] - table[1, last], lk[last:] - lk[last])
     knot = int(np.flatnonzero(np.isclose(TAIL_KNOTS, 1e-3))[0])
-    hits = np.sum(score[seg == 0, 0] >= 1.5 - 1e-12)
-    assert table[0, 0, knot] == pytest.approx(np.log((hits + 1) / (known[0, 0] + 1)), rel=1e-12)
-    new, new_seg = draw(400_000)
-    cal = calibrated_score(new, table, beta, new_seg)
+    want = np.log((np.sum(score[:, 0] >= 1.5 - 1e-12) + 1) / (known[0] + 1))
+    assert table[0, knot] == pytest.approx(want, rel=1e-12)
+    fresh = rng.uniform(size=(200_000, 2))
+    new = np.log(np.where(fresh < 0.1, fresh / 10, fresh)) / np.log(beta)
+    new[:, 1] = np.log(fresh[:, 1]) / np.log(beta)
+    cal = calibrated_score(new, table, beta)
     for a in (0.01, 0.001):
-        for k in (0, 1):
-            share = (cal[new_seg == k] > np.log(a) / np.log(beta)).mean(0)
-            np.testing.assert_allclose(share, a, rtol=0.3)  # the model alone: 10x in segment 0
+        share = (cal > np.log(a) / np.log(beta)).mean(0)
+        np.testing.assert_allclose(share, a, rtol=0.3)  # the model alone: 10x
     # Order and unknowns are kept; beyond the last knot the model's slope.
-    one = np.zeros(4, dtype=np.int64)
-    ordered = calibrated_score(np.array([[1.0], [3.0], [4.0], [50.0]]), table[:, :1], beta, one)
-    assert np.all(np.diff(ordered[:, 0]) > 0)
-    assert np.isnan(calibrated_score(np.array([[np.nan]]), table[:, :1], beta, one[:1])[0, 0])
-    deep = calibrated_score(np.array([[10.0], [20.0]]), table[:, :1], beta, one[:2])[:, 0]
+    assert np.all(np.diff(calibrated_score(np.array([[1.0], [3.0], [4.0], [50.0]]),
+                                           table[:1], beta)[:, 0]) > 0)  # fmt: skip
+    assert np.isnan(calibrated_score(np.array([[np.nan]]), table[:1], beta)[0, 0])
+    deep = calibrated_score(np.array([[10.0], [20.0]]), table[:1], beta)[:, 0]
     assert deep[1] - deep[0] == pytest.approx(10.0, rel=1e-9)
-    # With nothing known the table is the identity; segments clip to the table.
-    ident = tail_table(np.zeros((1, 1, TAIL_KNOTS.size)), np.array([[0]]))
-    np.testing.assert_allclose(ident[0, 0], np.log(TAIL_KNOTS))
-    got = tail_segments(np.array([-1.0, 0.5, 2.0, 3.99, 9.0]), 0.5, 2.0, 2)
-    np.testing.assert_array_equal(got, [0, 0, 0, 1, 1])
+    # With nothing known the table is the identity.
+    ident = tail_table(np.zeros((1, TAIL_KNOTS.size)), np.array([0]))
+    np.testing.assert_allclose(ident[0], np.log(TAIL_KNOTS))
