@@ -146,13 +146,15 @@ class RunCalibration:
     rule: "conformal" or "parametric". nominal: the false-alarm rate asked for. rate: the rate
     the rule delivers to a new exchangeable normal run: guaranteed at most k / (R + 1)
     (conformal) or, under the stated assumption, equal to the nominal (parametric). n_runs: R.
-    k: the conformal rank (0 for parametric). level: U*, the predictive probability level each
-    statistic's threshold sits at. correlation: Pearson correlation of the log leave-one-out
-    statistics (the parametric rule's Gaussian copula; NaN with one statistic). normality_p:
-    Shapiro-Wilk p-value of each statistic's log leave-one-out values (the parametric
-    assumption, checked; NaN where it cannot be computed). thresholds: one per statistic, the
-    margin included. margin: the explicit factor on the thresholds (1 = none).
-    runs_for_guarantee: the fewest training runs a conformal guarantee at the nominal rate needs.
+    k: the conformal rank (0 for parametric). level: where the thresholds sit: the predictive
+    probability U* (parametric; one statistic) or the robust z* (conformal with two
+    statistics: thresholds exp(median + z* MAD) of the log values). correlation: Pearson
+    correlation of the log leave-one-out statistics (the parametric rule's Gaussian copula;
+    NaN with one statistic). normality_p: Shapiro-Wilk p-value of each statistic's log
+    leave-one-out values (the parametric assumption, checked; NaN where it cannot be computed).
+    thresholds: one per statistic, the margin included. margin: the explicit factor on the
+    thresholds (1 = none). runs_for_guarantee: the fewest training runs a conformal guarantee
+    at the nominal rate needs.
     """
 
     rule: str
@@ -236,17 +238,37 @@ def _copula_level(rate: float, rho: float, n_stats: int) -> float:
     return float(special.ndtr(q))
 
 
-def _conformal_level(logs: np.ndarray, k: int) -> float:
-    """U*: the k-th largest of the runs' combined scores max_s U_s, each run's U_s taken
-    against the other runs (the jackknife, as a new run is taken against all R). logs: (R, S)."""
-    R = logs.shape[0]
-    total, squares = logs.sum(0), (logs * logs).sum(0)
-    m = (total - logs) / (R - 1)  # (R, S) mean of the others
-    var = ((squares - logs * logs) - (R - 1) * m * m) / (R - 2)
-    s = np.sqrt(np.maximum(var, 1e-24))
-    z = (logs - m) / (s * math.sqrt(1.0 + 1.0 / (R - 1)))
-    combined = stats.t.cdf(z, R - 2).max(1)
-    return float(np.sort(combined)[::-1][k - 1])
+def _robust_scale(ref: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(median, scale) of each column of ref (R, S): scale = 1.4826 MAD, or the sd where the
+    MAD is 0 (more than half the values equal), floored at 1e-12."""
+    med = np.median(ref, axis=0)
+    mad = 1.4826 * np.median(np.abs(ref - med), axis=0)
+    sd = ref.std(axis=0, ddof=1) if len(ref) > 1 else np.zeros_like(med)
+    return med, np.maximum(np.where(mad > 0, mad, sd), 1e-12)
+
+
+def _robust_z(logs: np.ndarray, ref: np.ndarray) -> np.ndarray:
+    """(log x - median) / scale of each column of logs against ref (R, S) (`_robust_scale`)."""
+    med, scale = _robust_scale(ref)
+    return (logs - med) / scale
+
+
+def _conformal_thresholds(
+    logs: np.ndarray, k: int, margin: float
+) -> tuple[float, tuple[float, ...]]:
+    """The conformal rule for S statistics: (z*, thresholds).
+
+    Each log statistic is standardised robustly (median, 1.4826 MAD): a training run against
+    the other R - 1 runs, as a new run is against all R, so that no run is in its own yardstick
+    (with the median and MAD one outlying run barely moves it). A run's combined score is its
+    largest standardised statistic and z* the k-th largest of the R runs' combined scores; a new
+    run is flagged when its combined score exceeds z*, i.e. when some statistic exceeds
+    exp(median + z* MAD) of all R. logs: (R, S).
+    """
+    combined = [_robust_z(logs[i], np.delete(logs, i, axis=0)).max() for i in range(len(logs))]
+    z = float(np.sort(combined)[::-1][k - 1])
+    med, scale = _robust_scale(logs)
+    return z, tuple(margin * float(np.exp(m + z * d)) for m, d in zip(med, scale, strict=True))
 
 
 def _normality(logs: np.ndarray) -> tuple[float, ...]:
@@ -267,8 +289,9 @@ def calibrate_runs(
     without it. A new run is flagged when any statistic exceeds its threshold.
     - conformal: rank among the leave-one-out values; rate <= k / (R + 1), k = floor(rate (R+1)),
       so it needs R >= `conformal_runs_needed(rate)` (19 for 5 %). One statistic: the k-th
-      largest value. Two: each statistic mapped to its predictive probability U against the
-      other runs, combined as max_s U_s, the threshold at the k-th largest combined score.
+      largest value. Two: each log statistic standardised by the median and MAD (of the other
+      runs for a training run, of all R for a new one), combined as the larger, the threshold
+      at the k-th largest combined score.
     - parametric: log statistics normal (checked: Shapiro-Wilk, recorded), joined by a
       Gaussian copula with their sample correlation; each statistic at the predictive level U*
       with P(any exceeds) = rate (Student t predictive bound: estimated mean and sd).
@@ -286,12 +309,10 @@ def calibrate_runs(
     if chosen == "conformal" and S == 1:
         thresholds = (margin * float(np.sort(x.ravel())[::-1][k - 1]),)
         level = float(_predictive_u(np.log(max(thresholds[0] / margin, _STAT_FLOOR)), logs[:, 0]))
+    elif chosen == "conformal":
+        level, thresholds = _conformal_thresholds(logs, k, margin)
     else:
-        level = (
-            _conformal_level(logs, k)
-            if chosen == "conformal"
-            else _copula_level(false_alarm_rate, rho, S)
-        )
+        level = _copula_level(false_alarm_rate, rho, S)
         thresholds = _level_to_thresholds(logs, level, margin)
     return RunCalibration(
         rule=chosen,
