@@ -13,7 +13,8 @@ Integrity: the header's `sha256` field is `model.io.content_digest` over the oth
 each tensor's name and bytes, and each tensor's dtype and shape. `load` recomputes it and refuses
 a file whose contents give another (a flipped bit in a tensor, an edited header field or
 threshold), before the caller writes anything. Files of earlier versions (1: no digest; 2: the
-Hotelling sample score and the 1.5x margin rule) are refused with a message to refit.
+Hotelling sample score and the 1.5x margin rule; 3: the conformal rule's mean / sd
+standardisation) are refused with a message to refit.
 """
 
 from __future__ import annotations
@@ -40,7 +41,7 @@ if TYPE_CHECKING:
 __all__ = ["FORMAT", "FORMAT_VERSION", "load", "save", "to_bytes"]
 
 FORMAT = "trajcheck.detector"
-FORMAT_VERSION = 3
+FORMAT_VERSION = 4
 _KEY = "trajcheck.detector"
 
 

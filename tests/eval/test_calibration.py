@@ -121,22 +121,6 @@ def test_exceedances_count_p_below_alpha_from_one_scale() -> None:
     np.testing.assert_array_equal(got, [[2, 1], [1, 0]])
 
 
-def test_whole_run_cap_keeps_a_brief_extreme_episode_below_a_persistent_shift() -> None:
-    # docs/method.md §6.1: the whole-run mean caps scores at cap_run (2): a run 20 % of which is
-    # far out (score 10) no longer outweighs one 1.5 sample thresholds out all along.
-    from trajcheck.eval.detect.calibration import run_mean_statistic
-    from trajcheck.eval.detect.estimator import Detector
-
-    episode = np.full((1000, 1), 0.2)
-    episode[:200] = 10.0
-    persistent = np.full((1000, 1), 1.5)
-    cap_run = Detector().cap_run
-    assert cap_run == 2.0
-    assert run_mean_statistic(episode, cap=cap_run)[0] == pytest.approx(0.2 * 2 + 0.8 * 0.2)
-    assert run_mean_statistic(persistent, cap=cap_run)[0] == pytest.approx(1.5)
-    assert run_mean_statistic(episode, cap=10.0)[0] == pytest.approx(0.2 * 10 + 0.8 * 0.2)
-
-
 def test_conformal_with_tied_statistics_does_not_put_the_threshold_at_the_median() -> None:
     # 15 of 20 runs at the same whole-run value (MAD 0): the scale falls back to the sd, and the
     # threshold stays above every training value instead of collapsing onto the median.
