@@ -18,13 +18,16 @@ from trajcheck.ingest.errors import (
 )
 from trajcheck.ingest.ingest import IngestReport, SourceResult, ingest_paths
 from trajcheck.ingest.lake import Lake
-from trajcheck.ingest.layout import LAKE_SCHEMA_VERSION, RUNS_SCHEMA
+from trajcheck.ingest.layout import LAKE_SCHEMA_VERSION, READABLE_SCHEMA_VERSIONS, RUNS_SCHEMA
 from trajcheck.ingest.parquet_source import ParquetMapping
 from trajcheck.ingest.profiles import RobotProfile, builtin_profiles, get_profile
+from trajcheck.ingest.sensors import SENSOR_CHANNELS
 
 __all__ = [
     "LAKE_SCHEMA_VERSION",
+    "READABLE_SCHEMA_VERSIONS",
     "RUNS_SCHEMA",
+    "SENSOR_CHANNELS",
     "CorruptSourceError",
     "IngestError",
     "IngestReport",

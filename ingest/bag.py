@@ -19,7 +19,7 @@ from rosbags.rosbag1 import Reader as Reader1
 from rosbags.rosbag2 import Reader as Reader2
 from rosbags.typesys import Stores, get_typestore
 
-from trajcheck.ingest.batchdecode import decode_joint_states, decode_odometry
+from trajcheck.ingest.batchdecode import decode_joint_states, decode_odometry, decode_sensors
 from trajcheck.ingest.channels import Piece
 from trajcheck.ingest.clean import MISSING
 from trajcheck.ingest.errors import CorruptSourceError, DecodeError, NoJointStateError
@@ -30,8 +30,10 @@ from trajcheck.ingest.rawdecode import (
     STRING_TYPES,
     JointStateDecoder,
     OdometryDecoder,
+    SensorDecoder,
     decode_string,
 )
+from trajcheck.ingest.sensors import SENSOR_GROUPS, SensorGroup, SensorTrack, sensor_group
 from trajcheck.ingest.sources import ROS1, Source
 
 if TYPE_CHECKING:
@@ -60,8 +62,9 @@ class _Topics(NamedTuple):
 
     joint_states: Connection
     odometry: Connection | None
-    kinds: dict[int, str]  # connection id -> "js", "odom" or "truth"
+    kinds: dict[int, str]  # connection id -> "js", "odom", "truth" or a sensor's prefix
     wanted: list[Connection]
+    sensors: dict[str, Connection]  # sensor prefix -> its connection (SENSOR_GROUPS order)
 
 
 class BagRun:
@@ -96,6 +99,14 @@ class BagRun:
         self._held = Piece(np.empty(0, np.int64), np.empty((0, 0, 3)))
         self._odom_t = np.empty(0, np.int64)
         self._odom_v = np.empty((0, 13))
+        self.tracks: dict[str, SensorTrack] = {}  # sensor prefix -> its buffered samples
+        self._sensor_raw: dict[str, tuple[list[bytes], list[int]]] = {}
+        self._sensor_dec: dict[str, SensorDecoder] = {}
+
+    @property
+    def sensor_channels(self) -> list[str]:
+        """The run's sensor channels in lake order (known once the first piece is out)."""
+        return [c for track in self.tracks.values() for c in track.group.channels]
 
     # -- reading --------------------------------------------------------------------------------
     def _fail(self, what: str, err: BaseException) -> CorruptSourceError:
@@ -137,13 +148,26 @@ class BagRun:
             if isinstance(custom, dict) and isinstance(custom.get(TRUTH_KEY), str):
                 self.truth, self.truth_origin = custom[TRUTH_KEY], "ros2 metadata custom_data"
         # A ROS1 bag has one connection per publisher: take every one on the chosen topics.
+        sensors = {g.prefix: c for g in SENSOR_GROUPS if (c := self._sensor(conns, g))}
         kinds: dict[int, str] = {}
-        for chosen, kind in ((js, "js"), (odom, "odom"), (truth, "truth")):
+        chosen_kinds = [
+            (js, "js"),
+            (odom, "odom"),
+            (truth, "truth"),
+            *((c, prefix) for prefix, c in sensors.items()),
+        ]
+        for chosen, kind in chosen_kinds:
             if chosen is not None:
                 for c in conns:
                     if c.topic == chosen.topic and c.msgtype == chosen.msgtype:
                         kinds[c.id] = kind
-        return _Topics(js, odom, kinds, [c for c in conns if c.id in kinds])
+        return _Topics(js, odom, kinds, [c for c in conns if c.id in kinds], sensors)
+
+    def _sensor(self, conns: list[Connection], group: SensorGroup) -> Connection | None:
+        """The connection of one sensor: its contract topic with a matching message type."""
+        return next(
+            (c for c in conns if c.topic == group.topic and c.msgtype in group.msgtypes), None
+        )
 
     def _read(self, reader: Reader1 | Reader2, is1: bool) -> Iterator[Piece]:
         typestore = get_typestore(Stores.ROS1_NOETIC if is1 else Stores.ROS2_HUMBLE)
@@ -157,10 +181,17 @@ class BagRun:
             if odom is None
             else OdometryDecoder(cdr=cdr, typestore=typestore, msgtype=odom.msgtype)
         )
+        sdec = {
+            prefix: SensorDecoder(cdr=cdr, typestore=typestore, msgtype=c.msgtype)
+            for prefix, c in topics.sensors.items()
+        }
+        self.tracks = {prefix: SensorTrack(sensor_group(prefix)) for prefix in topics.sensors}
         expected = sum(c.msgcount for c in topics.wanted if topics.kinds[c.id] == "js")
         js_raw: list[bytes] = []
         js_log: list[int] = []
         od_raw: list[bytes] = []
+        sensor_raw: dict[str, tuple[list[bytes], list[int]]] = {p: ([], []) for p in sdec}
+        self._sensor_raw, self._sensor_dec = sensor_raw, sdec
         n_read = n_js = 0
         try:
             for conn, log_ns, raw in reader.messages(connections=topics.wanted):
@@ -177,6 +208,9 @@ class BagRun:
                             yield piece
                 elif kind == "odom":
                     od_raw.append(raw)
+                elif kind in sensor_raw:
+                    sensor_raw[kind][0].append(raw)
+                    sensor_raw[kind][1].append(log_ns)
                 elif kind == "truth":
                     self._take_truth(raw, cdr, typestore, conn.msgtype)
         except Exception as err:
@@ -193,6 +227,29 @@ class BagRun:
         if len(piece):
             yield piece
         self._check_decoded(js, jdec)
+
+    def _take_sensors(self) -> None:
+        """Decode the buffered sensor messages into their tracks; empties the buffers.
+
+        A stamp that disagrees with the log time as a joint state's would (see `_skew_ok`)
+        drops the message; a zero stamp takes the log time."""
+        for prefix, (msgs, logs) in self._sensor_raw.items():
+            if not msgs:
+                continue
+            stamps, values, ok = decode_sensors(msgs, self._sensor_dec[prefix])
+            log = np.asarray(logs, dtype=np.int64)
+            self.dropped[f"{prefix}_undecodable"] += int((~ok).sum())
+            unstamped = stamps == 0
+            t_ns = np.where(unstamped, log, stamps)
+            if self._skew_ref is not None:  # the recorder's usual delay, from the joint states
+                skewed = (
+                    ok & ~unstamped & (np.abs(log - stamps - self._skew_ref) > self.max_skew_ns)
+                )
+                self.dropped[f"{prefix}_stamp_inconsistent_with_log_time"] += int(skewed.sum())
+                ok &= ~skewed
+            self.tracks[prefix].add(t_ns[ok], values[ok], self.dropped)
+            msgs.clear()
+            logs.clear()
 
     def _check_decoded(self, js: Connection, jdec: JointStateDecoder) -> None:
         """Notes on how the messages were decoded; NoJointStateError when none was valid."""
@@ -240,6 +297,7 @@ class BagRun:
         merges pieces whose time ranges overlap.
         """
         new = self._decode(js_raw, js_log, jdec)
+        self._take_sensors()  # after the joint states: they set the usual logging delay
         if odec is not None and od_raw:
             t, v = decode_odometry(od_raw, odec)
             self.dropped["odometry_undecodable"] += len(od_raw) - t.size
@@ -250,10 +308,18 @@ class BagRun:
             emit = np.ones(len(pending), dtype=bool) if final else np.zeros(len(pending), bool)
         else:
             emit = pending.t_ns < pending.t_ns[-LOOKAHEAD:].min()
+            if self.tracks:  # a sample waits for the sensor samples after it
+                emit &= pending.t_ns <= min(tr.latest or -1 for tr in self.tracks.values())
             if emit.sum() < len(pending) // 2:  # badly shuffled: bound the buffer instead
                 emit = np.arange(len(pending)) < len(pending) - LOOKAHEAD
         out = pending.take(np.flatnonzero(emit))
         self._held = pending.take(np.flatnonzero(~emit))
+        if self.tracks:
+            out.sensors = np.hstack([tr.align(out.t_ns) for tr in self.tracks.values()])
+            # Keep what a later sample may still be aligned to (a second of margin).
+            oldest = self._held.t_ns.min() if len(self._held) else out.t_ns.max(initial=0)
+            for tr in self.tracks.values():
+                tr.trim(int(oldest) - 1_000_000_000)
         if self.has_base:
             out.base = self._join_odom(out.t_ns)
             # Keep only odometry a held-back sample could still match: a window, not the bag.

@@ -10,13 +10,14 @@ not fit goes to the scalar decoder in `rawdecode`, which itself falls back to ro
 
 from __future__ import annotations
 
+import struct
 from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
 from trajcheck.ingest.errors import DecodeError, LengthMismatchError
-from trajcheck.ingest.rawdecode import JointStateDecoder, OdometryDecoder
+from trajcheck.ingest.rawdecode import JointStateDecoder, OdometryDecoder, SensorDecoder
 
 #: Batches with fewer rows of one length go to the scalar decoder (numpy's per-call cost).
 MIN_ROWS = 8
@@ -291,3 +292,46 @@ def decode_odometry(
             continue
         stamps[i], values[i], ok[i] = sample.stamp_ns, sample.values, True
     return stamps[ok], values[ok]
+
+
+def decode_sensors(
+    raws: Sequence[bytes], scalar: SensorDecoder
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(stamps (K,) int64 ns, values (K, F), ok (K,) bool) of WrenchStamped / Imu messages;
+    rows that decode by neither path have ok False.
+
+    Rows of one length whose header and frame_id length match the group's first row hold
+    their doubles at the same offset; they are gathered at once, the rest one by one.
+    """
+    K, F = len(raws), scalar.picks.size
+    stamps = np.zeros(K, dtype=np.int64)
+    values = np.full((K, F), np.nan)
+    ok = np.zeros(K, dtype=bool)
+    lengths = np.fromiter((len(r) for r in raws), np.int64, K)
+    leftover: list[int] = []
+    for L in np.unique(lengths):
+        rows = np.flatnonzero(lengths == L)
+        try:
+            o = scalar.offset(raws[rows[0]]) if rows.size >= MIN_ROWS else None
+        except (ValueError, struct.error):
+            o = None
+        if o is None:
+            leftover += rows.tolist()
+            continue
+        A = np.frombuffer(b"".join(raws[i] for i in rows), np.uint8).reshape(rows.size, int(L))
+        good = (A[:, 12:16] == A[0, 12:16]).all(axis=1) & (A[:, :2] == A[0, :2]).all(axis=1)
+        head = np.ascontiguousarray(A[:, 4:12]).view("<u4")
+        sec = head[:, 0].view(np.int32) if scalar.cdr else head[:, 0]
+        flat = np.ascontiguousarray(A[:, o : o + 8 * scalar.n_doubles]).view("<f8")
+        sel = rows[good]
+        stamps[sel] = (sec.astype(np.int64) * 1_000_000_000 + head[:, 1].astype(np.int64))[good]
+        values[sel] = flat[:, scalar.picks][good]
+        ok[sel] = True
+        leftover += rows[~good].tolist()
+    for i in leftover:
+        try:
+            sample = scalar.decode(raws[i])
+        except DecodeError:
+            continue
+        stamps[i], values[i], ok[i] = sample.stamp_ns, sample.values, True
+    return stamps, values, ok

@@ -24,9 +24,12 @@ def joint_channels(joint_names: tuple[str, ...]) -> list[str]:
     return [f"{j}.{f}" for j in joint_names for f in FIELDS]
 
 
-def lake_channels(joint_names: tuple[str, ...], *, com: bool) -> list[str]:
-    """Every channel column of a run, in lake order (canonical joints, then com.*)."""
-    return joint_channels(joint_names) + (list(COM_CHANNELS) if com else [])
+def lake_channels(
+    joint_names: tuple[str, ...], *, com: bool, sensors: list[str] | tuple[str, ...] = ()
+) -> list[str]:
+    """Every channel column of a run, in lake order: canonical joints, com.*, then the
+    sensor channels the run has (`sensors.SENSOR_CHANNELS` order)."""
+    return joint_channels(joint_names) + (list(COM_CHANNELS) if com else []) + list(sensors)
 
 
 @dataclass
@@ -39,12 +42,15 @@ class Piece:
         no base pose; NaN rows where a sample has none.
     twist_in_child: the twist is in the pelvis frame (ROS odometry, REP 105) rather than the
         world frame (the simulator's Parquet base columns).
+    sensors: (K, S) float64 sensor values at the samples' times, in the run's sensor channel
+        order (see `trajcheck.ingest.sensors`), or None when the run has no sensor; NaN = none.
     """
 
     t_ns: np.ndarray
     joints: np.ndarray
     base: np.ndarray | None = None
     twist_in_child: bool = True
+    sensors: np.ndarray | None = None
 
     def __len__(self) -> int:
         return int(self.t_ns.shape[0])
@@ -52,7 +58,8 @@ class Piece:
     def take(self, idx: np.ndarray) -> Piece:
         """The rows `idx`, in that order."""
         base = None if self.base is None else self.base[idx]
-        return Piece(self.t_ns[idx], self.joints[idx], base, self.twist_in_child)
+        sensors = None if self.sensors is None else self.sensors[idx]
+        return Piece(self.t_ns[idx], self.joints[idx], base, self.twist_in_child, sensors)
 
     def flat(self) -> np.ndarray:
         """(K, 3J) joint values in `joint_channels` order."""

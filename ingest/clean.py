@@ -20,7 +20,7 @@ IMPLAUSIBLE = np.array([1e3, 1e5, 1e7])
 def null_invalid(piece: Piece, counts: Counter[str]) -> Piece:
     """NaN out non-finite and implausibly large joint values; count them in `counts`."""
     j = piece.joints
-    nonfinite = np.isinf(j) | (np.isnan(j) & ~_missing_mask(j))
+    nonfinite = np.isinf(j) | (np.isnan(j) & ~missing_mask(j))
     huge = np.isfinite(j) & (np.abs(j) > IMPLAUSIBLE)
     if nonfinite.any() or huge.any():
         counts["nonfinite_nulled"] += int(nonfinite.sum())
@@ -31,10 +31,11 @@ def null_invalid(piece: Piece, counts: Counter[str]) -> Piece:
         bad_rows = ~np.isfinite(base).all(axis=1) & ~np.isnan(base).all(axis=1)
         counts["base_nonfinite_nulled"] += int(bad_rows.sum())
         base = np.where(bad_rows[:, None], np.nan, base)
-    return Piece(piece.t_ns, j, base, piece.twist_in_child)
+    return Piece(piece.t_ns, j, base, piece.twist_in_child, piece.sensors)
 
 
-def _missing_mask(j: np.ndarray) -> np.ndarray:
+def missing_mask(j: np.ndarray) -> np.ndarray:
+    """Where `j` holds `MISSING` (a value not in the source), as opposed to a source NaN."""
     # Missing values arrive as a quiet NaN with the sign bit set (see MISSING); a NaN that came
     # from the source has its own bit pattern and counts as non-finite.
     return j.view(np.uint64) == MISSING_BITS
@@ -56,7 +57,7 @@ def sort_dedupe(piece: Piece, counts: Counter[str]) -> Piece:
     if same.size == 0:
         return piece
     keep = np.ones(len(piece), dtype=bool)
-    flat = piece.flat()
+    flat = piece.flat() if piece.sensors is None else np.hstack([piece.flat(), piece.sensors])
     base = piece.base
     # Groups of equal stamps are rare; compare rows within each group.
     starts = same[np.r_[True, np.diff(same) > 1]]

@@ -203,6 +203,7 @@ def _ingest_bag(source: Source, sha: str, lake: Lake, opts: _Options) -> SourceR
         dropped=bag.dropped,
         notes=bag.notes,
         truth=lambda: _sidecar_truth(source, bag.truth, bag.truth_origin),
+        sensors_of=lambda: bag.sensor_channels,
     )
     added, n = _write_run(lake, run, opts)
     return SourceResult(source.path, ADDED if added else SKIPPED, [run_id], n)
@@ -230,6 +231,7 @@ def _ingest_parquet(source: Source, sha: str, lake: Lake, opts: _Options) -> Sou
             dropped=prun.dropped,
             notes=prun.notes,
             truth=lambda: _sidecar_truth(source, pqs.truth, pqs.truth and "Parquet metadata"),
+            sensors_of=lambda r=prun: r.sensor_channels,
         )
         added, n = _write_run(lake, run, opts)
         any_added |= added
@@ -280,6 +282,8 @@ class RunInput:
     stamps, dropped, notes: the reader's timestamp-source counts, dropped-message counts and
         remarks; complete once `pieces` is exhausted.
     truth: reads the ground truth (called once, after the samples are staged).
+    sensors_of: the run's sensor channels (`trajcheck.ingest.sensors`), known once the first
+        piece is out; each piece's `sensors` holds them in this order.
     """
 
     run_id: str
@@ -293,6 +297,7 @@ class RunInput:
     dropped: Counter[str]
     notes: list[str]
     truth: TruthOf
+    sensors_of: Callable[[], list[str]] = list
 
 
 def _profile(run: RunInput) -> RobotProfile:
@@ -316,6 +321,7 @@ class _Staging:
     profile: RobotProfile | None = None
     with_com: bool = False
     frame: str | None = None
+    n_sensors: int = 0
 
     def stage(self) -> tuple[RunWriter, RobotProfile]:
         """Clean and stage every piece; the run's writer and profile. SourceError when empty."""
@@ -331,6 +337,11 @@ class _Staging:
                 self.frame = com_mod.com_frame(piece)
                 com = com_mod.com_values(piece, profile.joint_names, device=self.opts.device)
                 values = np.concatenate([values, com], axis=1)
+            if self.n_sensors:
+                sensors = piece.sensors
+                if sensors is None:
+                    sensors = np.full((len(piece), self.n_sensors), np.nan)
+                values = np.concatenate([values, sensors], axis=1)
             writer.write_piece(piece.t_ns, values)
         if self.writer is None or self.profile is None or self.writer.n_rows == 0:
             dropped = self.run.dropped + self.counts
@@ -347,7 +358,9 @@ class _Staging:
                 f"{self.run.source.path}: no joint names in the samples: no channel to ingest"
             )
         self.with_com = self.opts.com and profile.has_com
-        channels = lake_channels(profile.joint_names, com=self.with_com)
+        sensors = self.run.sensors_of()
+        self.n_sensors = len(sensors)
+        channels = lake_channels(profile.joint_names, com=self.with_com, sensors=sensors)
         self.writer = RunWriter(self.lake.path, self.run.run_id, channels, hook=self.opts.hook)
         self.profile = profile
         return self.writer, profile

@@ -20,8 +20,11 @@ from pathlib import Path
 
 import pyarrow as pa
 
-#: Version of the layout and of both tables' schemas; bump on any incompatible change.
-LAKE_SCHEMA_VERSION = 1
+#: Version of the layout and of both tables' schemas; bump on any change. 2: sensor channels
+#: (`trajcheck.ingest.sensors`) after com.*, and the runs/ column `labels`.
+LAKE_SCHEMA_VERSION = 2
+#: Versions this trajcheck reads: a version-1 runs/ file reads with `labels` null.
+READABLE_SCHEMA_VERSIONS = frozenset({1, 2})
 
 SAMPLES = "samples"
 RUNS = "runs"
@@ -42,6 +45,7 @@ RUNS_SCHEMA = pa.schema(
         ("scenario", pa.string()),
         ("seed", pa.int64()),
         ("truth", pa.string()),  # ground-truth JSON, verbatim
+        ("labels", pa.string()),  # JSON {key: value} given at ingest (`--set`), else null
         ("fault_onset_s", pa.float64()),  # relative to the run's first sample (t = 0)
         ("fall_start_s", pa.float64()),
         ("n_samples", pa.int64()),

@@ -27,8 +27,9 @@ import pyarrow.compute as pc
 import pyarrow.parquet as pq
 
 from trajcheck.ingest.channels import Piece
-from trajcheck.ingest.clean import MISSING
+from trajcheck.ingest.clean import MISSING, missing_mask
 from trajcheck.ingest.errors import CorruptSourceError, ParquetSchemaError
+from trajcheck.ingest.sensors import null_invalid_sensors
 
 #: Rows read per batch in the scan, and per sample-piece joint in the pivot.
 SCAN_ROWS = 1 << 16
@@ -39,12 +40,15 @@ class LongColumns:
     """Column names of a long file: run, joint, time, and the value columns present.
 
     values: (column, field index: 0 position, 1 velocity, 2 effort) for each value column.
+    sensors: sensor channel columns present (`sensors.SENSOR_CHANNELS`, lake order); a
+        sample's value is the first non-null one among its rows.
     """
 
     run: str
     joint: str
     time: str
     values: tuple[tuple[str, int], ...]
+    sensors: tuple[str, ...] = ()
 
 
 @dataclass
@@ -154,8 +158,8 @@ class LongFile:
         """
         c = self.cols
         limit = self.rows_per_piece * max(1, len(run.joints))
-        columns = [c.run, c.time, c.joint, *(v for v, _ in c.values)]
-        held: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
+        columns = [c.run, c.time, c.joint, *(v for v, _ in c.values), *c.sensors]
+        held: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = []
         n_held = 0
         for batch in self._batches(columns, self._groups_with(run.key), limit):
             rows = self._rows(batch, run.key, index, n_joints)
@@ -164,19 +168,27 @@ class LongFile:
             held.append(rows)
             n_held += rows[0].size
             if run.ordered and n_held >= limit:
-                t, col, vals = (np.concatenate(x) for x in zip(*held, strict=True))
+                t, col, vals, sens = (np.concatenate(x) for x in zip(*held, strict=True))
                 cut = int(np.searchsorted(t, t[-1], side="left"))  # rows of the newest stamp wait
                 if cut:
-                    yield pivot(t[:cut], col[:cut], vals[:cut], n_joints, dropped)
-                held, n_held = [(t[cut:], col[cut:], vals[cut:])], t.size - cut
+                    yield self._pivot(t[:cut], col[:cut], vals[:cut], sens[:cut], n_joints, dropped)
+                held, n_held = [(t[cut:], col[cut:], vals[cut:], sens[cut:])], t.size - cut
         if n_held:
-            t, col, vals = (np.concatenate(x) for x in zip(*held, strict=True))
-            yield pivot(t, col, vals, n_joints, dropped)
+            t, col, vals, sens = (np.concatenate(x) for x in zip(*held, strict=True))
+            yield self._pivot(t, col, vals, sens, n_joints, dropped)
+
+    def _pivot(self, t, col, vals, sens, n_joints, dropped) -> Piece:  # type: ignore[no-untyped-def]
+        piece = pivot(t, col, vals, n_joints, dropped)
+        if self.cols.sensors:
+            values = first_per_stamp(t, sens, piece.t_ns, dropped)
+            piece.sensors = null_invalid_sensors(values, list(self.cols.sensors), dropped)
+        return piece
 
     def _rows(
         self, batch: pa.RecordBatch, key: str, index: dict[str, int], n_joints: int
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
-        """(t_ns, joint index, (K, 3) values) of the batch's rows of run `key`, or None."""
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None:
+        """(t_ns, joint index, (K, 3) values, (K, S) sensor values) of the batch's rows of
+        run `key`, or None."""
         c = self.cols
         batch = batch.filter(pc.equal(batch.column(c.run).cast(pa.string()), key))
         if batch.num_rows == 0:
@@ -186,12 +198,41 @@ class LongFile:
         lut = np.array([index.get(n, n_joints) for n in names], dtype=np.intp)
         vals = np.full((batch.num_rows, 3), MISSING)
         for name, k in c.values:
-            col = batch.column(name).cast(pa.float64())
-            v = col.to_numpy(zero_copy_only=False)
-            if col.null_count:
-                v = np.where(col.is_null().to_numpy(zero_copy_only=False), MISSING, v)
-            vals[:, k] = v
-        return t, lut[codes], vals
+            vals[:, k] = float_column(batch.column(name))
+        sens = np.empty((batch.num_rows, len(c.sensors)))
+        for k, name in enumerate(c.sensors):
+            sens[:, k] = float_column(batch.column(name))
+        return t, lut[codes], vals, sens
+
+
+def float_column(col: pa.Array | pa.ChunkedArray) -> np.ndarray:
+    """(K,) float64 of a numeric column, `clean.MISSING` where it is null."""
+    col = col.cast(pa.float64())
+    v = col.to_numpy(zero_copy_only=False)
+    if col.null_count:
+        v = np.where(col.is_null().to_numpy(zero_copy_only=False), MISSING, v)
+    return v
+
+
+def first_per_stamp(
+    t_ns: np.ndarray, values: np.ndarray, stamps: np.ndarray, dropped: Counter[str]
+) -> np.ndarray:
+    """(S, C) per stamp of `stamps` (sorted unique), the first value of each column among the
+    rows t_ns (K,) / values (K, C) with that stamp that is not missing (MISSING where none).
+    Other non-missing values that differ are counted as `sensor_conflicting_value_dropped`."""
+    out = np.full((stamps.size, values.shape[1]), MISSING)
+    row = np.searchsorted(stamps, t_ns)
+    for k in range(values.shape[1]):
+        v = values[:, k]
+        have = np.flatnonzero(~missing_mask(v))
+        if have.size == 0:
+            continue
+        _, first = np.unique(row[have], return_index=True)
+        out[row[have[first]], k] = v[have[first]]
+        chosen = out[row[have], k]
+        differs = ~((v[have] == chosen) | (np.isnan(v[have]) & np.isnan(chosen)))
+        dropped["sensor_conflicting_value_dropped"] += int(differs.sum())
+    return out
 
 
 def row_group_batches(

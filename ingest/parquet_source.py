@@ -19,8 +19,9 @@ from trajcheck.core import parquet
 from trajcheck.ingest.channels import BASE_FIELDS, FIELDS, Piece
 from trajcheck.ingest.clean import MISSING
 from trajcheck.ingest.errors import CorruptSourceError, MappingError, ParquetSchemaError
-from trajcheck.ingest.parquet_long import LongColumns, LongFile, row_group_batches
+from trajcheck.ingest.parquet_long import LongColumns, LongFile, float_column, row_group_batches
 from trajcheck.ingest.profiles import RobotProfile, resolve_profile
+from trajcheck.ingest.sensors import SENSOR_CHANNELS, null_invalid_sensors
 from trajcheck.ingest.sources import Source
 from trajcheck.ingest.timecol import time_to_ns
 
@@ -74,6 +75,7 @@ class ParquetRun:
     timestamp_source: str
     dropped: Counter[str] = field(default_factory=Counter)
     notes: list[str] = field(default_factory=list)
+    sensor_channels: list[str] = field(default_factory=list)  # lake order
 
 
 class ParquetSource:
@@ -171,11 +173,18 @@ class ParquetSource:
         for src_cols in joints.values():
             for src in src_cols.values():
                 self._check_numbers(src)
+        sensors = {n: src for src, n in zip(self.schema.names, names, strict=True)}
+        sensors = {c: sensors[c] for c in SENSOR_CHANNELS if c in sensors}
+        for src in sensors.values():
+            self._check_numbers(src)
         run = ParquetRun(None, profile, iter(()), WIDE, f"column:{self.time_col}", notes=notes)
-        run.pieces = self._wide_pieces(joints, index, profile, base_cols if has_base else None)
+        run.sensor_channels = list(sensors)
+        run.pieces = self._wide_pieces(
+            joints, index, profile, base_cols if has_base else None, sensors, run.dropped
+        )
         return run
 
-    def _wide_pieces(self, joints, index, profile, base_cols) -> Iterator[Piece]:  # type: ignore[no-untyped-def]
+    def _wide_pieces(self, joints, index, profile, base_cols, sensors, counts) -> Iterator[Piece]:  # type: ignore[no-untyped-def]
         J = len(profile.joint_names)
         try:
             for batch in row_group_batches(self.file, None, None, self.rows_per_piece):
@@ -186,11 +195,13 @@ class ParquetSource:
                     if j is None:
                         continue
                     for fld, src in cols.items():
-                        col = batch.column(src).cast(pa.float64())
-                        v = col.to_numpy(zero_copy_only=False)
-                        if col.null_count:
-                            v = np.where(col.is_null().to_numpy(zero_copy_only=False), MISSING, v)
-                        arr[:, j, FIELDS.index(fld)] = v
+                        arr[:, j, FIELDS.index(fld)] = float_column(batch.column(src))
+                sens = None
+                if sensors:
+                    sens = np.column_stack(
+                        [float_column(batch.column(c)) for c in sensors.values()]
+                    )
+                    sens = null_invalid_sensors(sens, list(sensors), counts)
                 base = None
                 if base_cols is not None:
                     base = np.column_stack(
@@ -199,7 +210,7 @@ class ParquetSource:
                             for c in base_cols
                         ]
                     )
-                yield Piece(t_ns, arr, base, twist_in_child=False)  # world-frame columns
+                yield Piece(t_ns, arr, base, twist_in_child=False, sensors=sens)  # world frame
         except (pa.ArrowException, OSError) as err:
             raise CorruptSourceError(
                 f"{self.source.path}: cannot read Parquet data: {err}"
@@ -216,7 +227,10 @@ class ParquetSource:
             self._missing([m.position], "long")
         for c, _ in values:
             self._check_numbers(c)
-        cols = LongColumns(m.run, m.joint, self.time_col, values)
+        sensors = tuple(c for c in SENSOR_CHANNELS if c in self.schema.names)
+        for c in sensors:
+            self._check_numbers(c)
+        cols = LongColumns(m.run, m.joint, self.time_col, values, sensors)
         reader = LongFile(self.file, self.source.path, cols, self._to_ns, self.rows_per_piece)
         scans = reader.scan()
         if not scans:
@@ -230,6 +244,7 @@ class ParquetSource:
                 notes.append(f"rows of joints outside profile {profile.name} skipped")
             run = ParquetRun(scan.key, profile, iter(()), LONG, f"column:{self.time_col}")
             run.notes = notes
+            run.sensor_channels = list(sensors)
             run.pieces = reader.pieces(scan, index, len(profile.joint_names), run.dropped)
             out.append(run)
         return out

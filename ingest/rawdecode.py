@@ -15,6 +15,7 @@ from typing import TYPE_CHECKING, Generic, NamedTuple, TypeVar
 import numpy as np
 
 from trajcheck.ingest.errors import DecodeError, LengthMismatchError
+from trajcheck.ingest.sensors import IMU_TYPES
 
 if TYPE_CHECKING:
     from rosbags.typesys.store import Typestore
@@ -265,6 +266,60 @@ class OdometryDecoder(MessageDecoder[OdometrySample]):
         except (AttributeError, TypeError, ValueError) as err:
             raise DecodeError(f"not an Odometry: {err}") from err
         return OdometrySample(stamp, values)
+
+
+class SensorSample(NamedTuple):
+    """One decoded sensor message: stamp_ns, header.stamp in ns; values, (F,) float64 in the
+    field order of its `sensors.SensorGroup`."""
+
+    stamp_ns: int
+    values: np.ndarray
+
+
+#: Imu doubles kept (orientation 0-3, angular velocity 13-15, linear acceleration 25-27) of
+#: the 37 after the header; the covariances between them are skipped.
+_IMU_PICKS = np.r_[0:4, 13:16, 25:28]
+
+
+class SensorDecoder(MessageDecoder[SensorSample]):
+    """Decoder of geometry_msgs/WrenchStamped (6 doubles after the header) or sensor_msgs/Imu
+    (37 doubles after the header) messages: both are a header and then only doubles."""
+
+    def __init__(self, *, cdr: bool, typestore: Typestore, msgtype: str) -> None:
+        super().__init__(cdr=cdr, typestore=typestore, msgtype=msgtype)
+        self.imu = msgtype in IMU_TYPES
+        self.n_doubles = 37 if self.imu else 6
+        self.picks = _IMU_PICKS if self.imu else np.arange(6)
+
+    def offset(self, raw: bytes) -> int:
+        """Offset of the doubles in `raw`; ValueError or struct.error when the layout differs."""
+        _, o = _header(raw, self.cdr)
+        if self.cdr:  # doubles align to 8 relative to the data after the encapsulation
+            o = ((o - 4 + 7) & ~7) + 4
+        end = o + 8 * self.n_doubles
+        if not 0 <= len(raw) - end < (4 if self.cdr else 1):
+            raise ValueError("unexpected sensor message size")
+        return o
+
+    def _fast(self, raw: bytes) -> SensorSample:
+        o = self.offset(raw)
+        stamp, _ = _header(raw, self.cdr)
+        flat = np.frombuffer(raw, dtype="<f8", count=self.n_doubles, offset=o)
+        return SensorSample(stamp, flat[self.picks].copy())
+
+    def _slow(self, raw: bytes) -> SensorSample:
+        msg = _deserialize(self._typestore, raw, self._msgtype, self.cdr)
+        try:
+            if self.imu:
+                q, w, a = msg.orientation, msg.angular_velocity, msg.linear_acceleration
+                vals = [q.x, q.y, q.z, q.w, w.x, w.y, w.z, a.x, a.y, a.z]
+            else:
+                f, t = msg.wrench.force, msg.wrench.torque
+                vals = [f.x, f.y, f.z, t.x, t.y, t.z]
+            stamp = int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec)
+        except (AttributeError, TypeError, ValueError) as err:
+            raise DecodeError(f"not a {self._msgtype}: {err}") from err
+        return SensorSample(stamp, np.array(vals, dtype=np.float64))
 
 
 def decode_string(raw: bytes | memoryview, *, cdr: bool, typestore: Typestore, msgtype: str) -> str:

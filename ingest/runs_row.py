@@ -13,7 +13,13 @@ from trajcheck.ingest.layout import LAKE_SCHEMA_VERSION
 #: An interval longer than this many median intervals counts as a gap (dropped samples).
 GAP_FACTOR = 1.5
 #: Cleaning counters that are values made null (the rest are samples or messages dropped).
-NULLED = ("nonfinite_nulled", "implausible_nulled", "base_nonfinite_nulled")
+NULLED = (
+    "nonfinite_nulled",
+    "implausible_nulled",
+    "base_nonfinite_nulled",
+    "sensor_nonfinite_nulled",
+    "sensor_implausible_nulled",
+)
 #: Counters that say something about the data but drop nothing.
 INFORMATIVE = ("reordered", "duplicate_stamp_kept")
 

@@ -44,7 +44,7 @@ from trajcheck.eval.errors import (
     OutputFolderError,
     ReportError,
 )
-from trajcheck.ingest import LAKE_SCHEMA_VERSION, Lake
+from trajcheck.ingest import READABLE_SCHEMA_VERSIONS, Lake
 from trajcheck.ingest.layout import RUNS, SAMPLES
 
 if TYPE_CHECKING:
@@ -324,19 +324,20 @@ def select_runs(lake: Lake, where: Mapping[str, str] | None) -> pd.DataFrame:
 
 
 def check_compatible(det: Detector, lake: Lake, runs: pd.DataFrame) -> None:
-    """Raise unless the fitted `det` can score the selected `runs` of `lake`: the same lake
-    schema version and robot (IncompatibleModelError), every model channel present in every
-    run (MissingChannelsError)."""
-    if det.lake_schema_version_ is not None and det.lake_schema_version_ != LAKE_SCHEMA_VERSION:
+    """Raise unless the fitted `det` can score the selected `runs` of `lake`: lake schema
+    versions this trajcheck reads (`READABLE_SCHEMA_VERSIONS`) and the same robot
+    (IncompatibleModelError), every model channel present in every run (MissingChannelsError)."""
+    readable = sorted(READABLE_SCHEMA_VERSIONS)
+    if det.lake_schema_version_ is not None and det.lake_schema_version_ not in readable:
         raise IncompatibleModelError(
             f"the model was fitted on lake schema version {det.lake_schema_version_}, this "
-            f"trajcheck reads version {LAKE_SCHEMA_VERSION}; refit it with `trajcheck fit`"
+            f"trajcheck reads versions {readable}; refit it with `trajcheck fit`"
         )
     if "schema_version" in runs:
-        bad = sorted({int(v) for v in runs["schema_version"].dropna()} - {LAKE_SCHEMA_VERSION})
+        bad = sorted({int(v) for v in runs["schema_version"].dropna()} - set(readable))
         if bad:
             raise IncompatibleModelError(
-                f"{lake.path}: runs of lake schema version {bad}, expected {LAKE_SCHEMA_VERSION}"
+                f"{lake.path}: runs of lake schema version {bad}, this trajcheck reads {readable}"
             )
     if det.robot_ is not None and "robot" in runs:
         other = sorted({str(r) for r in runs["robot"].dropna()} - {det.robot_})

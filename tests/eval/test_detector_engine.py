@@ -28,7 +28,7 @@ from trajcheck.eval.errors import (
     RayNotInstalledError,
     ReportError,
 )
-from trajcheck.ingest import Lake, ingest_paths
+from trajcheck.ingest import LAKE_SCHEMA_VERSION, Lake, ingest_paths
 
 runner = CliRunner()
 JOINT = "l_leg_kny"
@@ -92,7 +92,7 @@ def test_fit_records_the_lake_selection(model: Path, lake: Path) -> None:
     det = Detector.load(model)
     normal = Lake(lake).runs({"scenario": "normal"})
     assert sorted(det.run_ids_) == sorted(normal["run_id"])
-    assert det.lake_schema_version_ == 1
+    assert det.lake_schema_version_ == LAKE_SCHEMA_VERSION
     assert det.robot_ == str(normal["robot"].iloc[0])
     assert det.fitted_on_["where"] == {"scenario": "normal"}
     assert det.fitted_on_["source"] == str(lake)
