@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+from trajcheck.ingest.bag import BagTopics
 from trajcheck.ingest.errors import (
     CorruptSourceError,
     IngestError,
     LakeError,
     MappingError,
     MissingSourceError,
+    MissingTopicError,
     NoJointStateError,
     NoProfileError,
     ParquetSchemaError,
@@ -28,6 +30,7 @@ __all__ = [
     "READABLE_SCHEMA_VERSIONS",
     "RUNS_SCHEMA",
     "SENSOR_CHANNELS",
+    "BagTopics",
     "CorruptSourceError",
     "IngestError",
     "IngestReport",
@@ -35,6 +38,7 @@ __all__ = [
     "LakeError",
     "MappingError",
     "MissingSourceError",
+    "MissingTopicError",
     "NoJointStateError",
     "NoProfileError",
     "ParquetMapping",

@@ -11,7 +11,8 @@ from __future__ import annotations
 
 import contextlib
 from collections import Counter
-from collections.abc import Iterator
+from collections.abc import Iterator, Mapping
+from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
@@ -22,7 +23,12 @@ from rosbags.typesys import Stores, get_typestore
 from trajcheck.ingest.batchdecode import decode_joint_states, decode_odometry, decode_sensors
 from trajcheck.ingest.channels import Piece
 from trajcheck.ingest.clean import MISSING
-from trajcheck.ingest.errors import CorruptSourceError, DecodeError, NoJointStateError
+from trajcheck.ingest.errors import (
+    CorruptSourceError,
+    DecodeError,
+    MissingTopicError,
+    NoJointStateError,
+)
 from trajcheck.ingest.profiles import RobotProfile, resolve_profile
 from trajcheck.ingest.rawdecode import (
     JOINT_STATE_TYPES,
@@ -57,6 +63,22 @@ def _pick(conns: list[Connection], types: frozenset[str], topic: str) -> Connect
     return (named or sorted(found, key=lambda c: -c.msgcount))[0]
 
 
+@dataclass(frozen=True)
+class BagTopics:
+    """The topics a bag's run is read from; None (or a sensor not named) = detect.
+
+    joint: the sensor_msgs/JointState topic (detected: `/joint_states`, else the JointState
+        topic with the most messages). odom: the nav_msgs/Odometry topic (detected:
+        `/base/odom`, else the one with the most messages). sensors: sensor prefix (l_foot,
+        r_foot, imu) -> topic (detected: the sensor contract's topics, `sensors.SENSOR_GROUPS`).
+    A topic named here that a bag lacks, or with another message type, fails that bag.
+    """
+
+    joint: str | None = None
+    odom: str | None = None
+    sensors: Mapping[str, str] = field(default_factory=dict)
+
+
 class _Topics(NamedTuple):
     """What a bag reader takes: the chosen topics and, per connection id, its kind."""
 
@@ -82,8 +104,10 @@ class BagRun:
         profile: RobotProfile | None = None,
         rows_per_piece: int = 16384,
         max_stamp_skew_s: float = 2.0,
+        topics: BagTopics | None = None,
     ) -> None:
         self.source = source
+        self.topics = topics or BagTopics()
         self.profile = profile
         self.rows_per_piece = rows_per_piece
         self.max_skew_ns = int(max_stamp_skew_s * 1e9)
@@ -130,7 +154,12 @@ class BagRun:
     def _topics(self, reader: Reader1 | Reader2, is1: bool) -> _Topics:
         """The connections to read; notes the JointState topics left out and ROS2 metadata truth."""
         conns = list(reader.connections)
-        js = _pick(conns, JOINT_STATE_TYPES, JOINT_TOPIC)
+        chosen = self.topics
+        js = (
+            _pick(conns, JOINT_STATE_TYPES, JOINT_TOPIC)
+            if chosen.joint is None
+            else self._named(conns, chosen.joint, JOINT_STATE_TYPES, "--joint-topic")
+        )
         if js is None:
             listing = ", ".join(f"{c.topic} ({c.msgtype})" for c in conns) or "none"
             raise NoJointStateError(
@@ -139,7 +168,11 @@ class BagRun:
         others = sorted({c.topic for c in conns if c.msgtype in JOINT_STATE_TYPES} - {js.topic})
         if others:
             self.notes.append(f"JointState topic {js.topic} used; ignored {others}")
-        odom = _pick(conns, ODOMETRY_TYPES, ODOM_TOPIC)
+        odom = (
+            _pick(conns, ODOMETRY_TYPES, ODOM_TOPIC)
+            if chosen.odom is None
+            else self._named(conns, chosen.odom, ODOMETRY_TYPES, "--odom-topic")
+        )
         truth = next(
             (c for c in conns if c.topic == TRUTH_TOPIC and c.msgtype in STRING_TYPES), None
         )
@@ -164,10 +197,34 @@ class BagRun:
         return _Topics(js, odom, kinds, [c for c in conns if c.id in kinds], sensors)
 
     def _sensor(self, conns: list[Connection], group: SensorGroup) -> Connection | None:
-        """The connection of one sensor: its contract topic with a matching message type."""
+        """The connection of one sensor: the topic named for it, else its contract topic with
+        a matching message type (None when the bag has none)."""
+        named = self.topics.sensors.get(group.prefix)
+        if named is not None:
+            option = "--imu-topic" if group.prefix == "imu" else f"--wrench-topic {group.prefix}="
+            return self._named(conns, named, group.msgtypes, option)
         return next(
             (c for c in conns if c.topic == group.topic and c.msgtype in group.msgtypes), None
         )
+
+    def _named(
+        self, conns: list[Connection], topic: str, types: frozenset[str], option: str
+    ) -> Connection:
+        """The connection of a topic the user named; MissingTopicError naming the bag, the
+        option and the topics there when it is absent or of another type."""
+        found = [c for c in conns if c.topic == topic]
+        if not found:
+            listing = ", ".join(sorted({f"{c.topic} ({c.msgtype})" for c in conns})) or "none"
+            raise MissingTopicError(
+                f"{self.source.path}: no topic {topic} ({option}); topics: {listing}"
+            )
+        typed = [c for c in found if c.msgtype in types]
+        if not typed:
+            want = " or ".join(sorted(t for t in types if "/msg/" in t))
+            raise MissingTopicError(
+                f"{self.source.path}: topic {topic} ({option}) is {found[0].msgtype}, not {want}"
+            )
+        return max(typed, key=lambda c: c.msgcount)
 
     def _read(self, reader: Reader1 | Reader2, is1: bool) -> Iterator[Piece]:
         typestore = get_typestore(Stores.ROS1_NOETIC if is1 else Stores.ROS2_HUMBLE)

@@ -27,6 +27,11 @@ class NoJointStateError(SourceError):
     """A bag has no usable sensor_msgs/JointState topic, or no valid message on it."""
 
 
+class MissingTopicError(NoJointStateError):
+    """A bag lacks a topic the user named (`--joint-topic`, `--odom-topic`, `--wrench-topic`,
+    `--imu-topic`), or that topic has another message type."""
+
+
 class NoProfileError(SourceError):
     """A reader gave samples before it knew the robot profile (a defect in that reader).
 

@@ -4,14 +4,14 @@ from __future__ import annotations
 
 import json
 from collections import Counter
-from collections.abc import Callable, Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from trajcheck.ingest import com as com_mod
-from trajcheck.ingest.bag import BagRun
+from trajcheck.ingest.bag import BagRun, BagTopics
 from trajcheck.ingest.channels import Piece, lake_channels
 from trajcheck.ingest.clean import null_invalid, sort_dedupe
 from trajcheck.ingest.errors import (
@@ -21,6 +21,7 @@ from trajcheck.ingest.errors import (
     NoProfileError,
     SourceError,
 )
+from trajcheck.ingest.labels import apply_labels, check_labels
 from trajcheck.ingest.lake import Lake
 from trajcheck.ingest.layout import runs_file
 from trajcheck.ingest.parquet_source import ParquetMapping, ParquetSource
@@ -99,6 +100,8 @@ class _Options:
     com: bool
     device: str | None
     hook: CommitHook
+    labels: dict[str, str] = field(default_factory=dict)
+    topics: BagTopics = field(default_factory=BagTopics)
 
 
 def ingest_paths(
@@ -114,6 +117,8 @@ def ingest_paths(
     rows_per_piece: int = 16384,
     commit_hook: CommitHook = no_hook,
     follow_links: bool = False,
+    labels: Mapping[str, str] | None = None,
+    topics: BagTopics | None = None,
 ) -> IngestReport:
     """Ingest bags and Parquet files (files, folders searched recursively, globs) into `lake`.
 
@@ -124,6 +129,8 @@ def ingest_paths(
     commit_hook: called with a stage name at each commit step (tests kill an ingest there).
     follow_links: follow symbolic links that lead out of a named folder; without it they are
         reported as `not_followed`. Every real folder is walked once either way.
+    labels: key -> value put on every run added (see `trajcheck.ingest.labels`).
+    topics: the bag topics to read (default: detected, see `BagTopics`).
 
     A lake that cannot be written (read-only, full) fails each source that needs writing
     with a `LakeWriteError` line; sources already in it are still skipped.
@@ -141,6 +148,8 @@ def ingest_paths(
         com=com,
         device=device,
         hook=commit_hook,
+        labels=check_labels(labels),
+        topics=topics or BagTopics(),
     )
     found = discover(paths, follow_links=follow_links)
     report = IngestReport()
@@ -190,7 +199,9 @@ def _ingest_bag(source: Source, sha: str, lake: Lake, opts: _Options) -> SourceR
     run_id = make_run_id(sha)
     if runs_file(lake.path, run_id).exists():
         return SourceResult(source.path, SKIPPED, [run_id])
-    bag = BagRun(source, profile=opts.profile, rows_per_piece=opts.rows_per_piece)
+    bag = BagRun(
+        source, profile=opts.profile, rows_per_piece=opts.rows_per_piece, topics=opts.topics
+    )
     run = RunInput(
         run_id=run_id,
         key=None,
@@ -375,6 +386,7 @@ class _Staging:
         n_dropped, reasons, n_nulled = split_counts(all_counts)
         n = writer.n_rows
         src = [k for k, v in run.stamps.items() if v]
+        label_notes += self._label(labels)
         return {
             "run_id": run.run_id,
             "run_key": run.key,
@@ -405,6 +417,12 @@ class _Staging:
             or None,
             "schema_version": schema_version(),
         }
+
+    def _label(self, row: dict[str, object]) -> list[str]:
+        """Apply the ingest's labels to the truth's label fields `row` (in place); notes."""
+        notes: list[str] = []
+        apply_labels(row, self.opts.labels, notes)
+        return notes
 
 
 def _write_run(lake: Lake, run: RunInput, opts: _Options) -> tuple[bool, int]:

@@ -10,12 +10,14 @@ import json
 from collections.abc import Iterator, Sequence
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 
 from trajcheck.core import parquet
 from trajcheck.ingest.errors import LakeError, RunNotFoundError
+from trajcheck.ingest.labels import label_columns
 from trajcheck.ingest.layout import (
     RUNS,
     RUNS_SCHEMA,
@@ -31,7 +33,7 @@ class Lake:
 
     lake = Lake("lake")            # created on first ingest; reading an empty lake is fine
     lake.runs()                    # one row per committed run
-    lake.read_run(run_id)          # t_ns, t and channel columns, sorted by t
+    lake.read_run(run_id)          # run_id, t_ns, t and channel columns, sorted by t
     """
 
     def __init__(self, path: str | Path) -> None:
@@ -53,6 +55,8 @@ class Lake:
         """The runs table (one row per committed run, sorted by run_id).
 
         where: column -> value; keeps rows whose column equals the value (as strings).
+        Label keys given at ingest (`--set`) other than the runs/ columns are columns too
+        (null where a run lacks the key), so `where` selects on them.
         """
         ids = self.run_ids()
         if ids:
@@ -60,6 +64,8 @@ class Lake:
             df = pa.concat_tables(tables).to_pandas()
         else:
             df = RUNS_SCHEMA.empty_table().to_pandas()
+        for key, values in label_columns(df["labels"].tolist()).items():
+            df[key] = values
         for col, value in (where or {}).items():
             if col not in df.columns:
                 raise LakeError(
@@ -83,19 +89,21 @@ class Lake:
         return list(seen)
 
     def read_run(self, run_id: str, columns: Sequence[str] | None = None) -> pd.DataFrame:
-        """One run's samples sorted by t: t_ns (int64 ns), t (s from first sample), channels.
+        """One run's samples sorted by t: run_id (categorical), t_ns (int64 ns), t (s from
+        first sample), channels; `Detector.score(lake.read_run(run_id))` scores it.
 
-        columns: channel columns to read (t_ns and t always come); None = all.
+        columns: channel columns to read (run_id, t_ns and t always come); None = all.
         """
         self._check(run_id)
         cols = (
             None
             if columns is None
-            else ["t_ns", "t", *(c for c in columns if c not in ("t_ns", "t"))]
+            else ["t_ns", "t", *(c for c in columns if c not in ("t_ns", "t", "run_id"))]
         )
         table = self._read_parts(run_id, cols)
-        df = table.to_pandas()
-        return df.sort_values("t", kind="stable", ignore_index=True)
+        df = table.to_pandas().sort_values("t", kind="stable", ignore_index=True)
+        df.insert(0, "run_id", pd.Categorical.from_codes(np.zeros(len(df), np.int8), [run_id]))
+        return df
 
     def _read_parts(self, run_id: str, cols: list[str] | None) -> pa.Table:
         """A committed run's part files, from samples/ or, just after its commit (or after an

@@ -21,6 +21,7 @@ from trajcheck.ingest.clean import MISSING
 from trajcheck.ingest.errors import CorruptSourceError, MappingError, ParquetSchemaError
 from trajcheck.ingest.parquet_long import LongColumns, LongFile, float_column, row_group_batches
 from trajcheck.ingest.profiles import RobotProfile, resolve_profile
+from trajcheck.ingest.rename import compile_renames, rename_columns
 from trajcheck.ingest.sensors import SENSOR_CHANNELS, null_invalid_sensors
 from trajcheck.ingest.sources import Source
 from trajcheck.ingest.timecol import time_to_ns
@@ -41,7 +42,8 @@ class ParquetMapping:
     time_unit: "auto" (ns for integer columns, s otherwise), "s", "ms", "us" or "ns".
     run, joint, position, velocity, effort: long-layout columns.
     separator: wide layout channel columns are `<joint><separator><field>`.
-    rename: wide layout: source column -> `<joint>.<field>`, applied first.
+    rename: wide layout: source column or pattern -> `<joint>.<field>`, applied first
+        (see `trajcheck.ingest.rename`: regular expressions matching whole names, groups).
     """
 
     layout: str = "auto"
@@ -62,6 +64,7 @@ class ParquetMapping:
             raise MappingError(
                 f"Parquet time unit must be auto, s, ms, us or ns, not {self.time_unit!r}"
             )
+        compile_renames(self.rename)  # a bad pattern is an error before any file is read
 
 
 @dataclass
@@ -151,7 +154,7 @@ class ParquetSource:
     # -- wide -----------------------------------------------------------------------------------
     def _wide(self) -> ParquetRun:
         m = self.mapping
-        names = [m.rename.get(c, c) for c in self.schema.names]
+        names = rename_columns(self.schema.names, compile_renames(m.rename), self.source.path)
         joints: dict[str, dict[str, str]] = {}
         for src, name in zip(self.schema.names, names, strict=True):
             joint, sep, fld = name.rpartition(m.separator)

@@ -10,9 +10,9 @@ import typer
 from trajcheck.eval.cli.support import progress_bar, user_errors
 
 if TYPE_CHECKING:
-    from trajcheck.ingest import IngestReport
+    from trajcheck.ingest import BagTopics, IngestReport
 
-__all__ = ["ingest", "parse_rename", "register"]
+__all__ = ["ingest", "parse_labels", "parse_rename", "parse_topics", "register"]
 
 
 def parse_rename(pairs: list[str] | None) -> dict[str, str]:
@@ -29,6 +29,40 @@ def parse_rename(pairs: list[str] | None) -> dict[str, str]:
             raise MappingError(f"--rename takes SOURCE=CHANNEL, got {pair!r}")
         out[src] = dst
     return out
+
+
+def parse_labels(pairs: list[str] | None) -> dict[str, str]:
+    """`["scenario=normal"]` -> {"scenario": "normal"} (`--set`); MappingError for a pair that
+    is not KEY=VALUE or a key given twice with two values."""
+    from trajcheck.ingest import MappingError
+
+    out: dict[str, str] = {}
+    for pair in pairs or []:
+        key, sep, value = pair.partition("=")
+        if not sep or not key:
+            raise MappingError(f"--set takes KEY=VALUE, got {pair!r}")
+        if out.get(key, value) != value:
+            raise MappingError(f"--set {key} given twice: {out[key]!r} and {value!r}")
+        out[key] = value
+    return out
+
+
+def parse_topics(
+    joint: str | None, odom: str | None, wrench: list[str] | None, imu: str | None
+) -> BagTopics:
+    """The bag topics of `--joint-topic`, `--odom-topic`, `--wrench-topic SIDE=TOPIC` (SIDE
+    l_foot or r_foot, repeatable) and `--imu-topic`; MappingError for a bad `--wrench-topic`."""
+    from trajcheck.ingest import BagTopics, MappingError
+
+    sensors: dict[str, str] = {}
+    for pair in wrench or []:
+        side, sep, topic = pair.partition("=")
+        if not sep or side not in ("l_foot", "r_foot") or not topic:
+            raise MappingError(f"--wrench-topic takes l_foot=TOPIC or r_foot=TOPIC, got {pair!r}")
+        sensors[side] = topic
+    if imu is not None:
+        sensors["imu"] = imu
+    return BagTopics(joint=joint, odom=odom, sensors=sensors)
 
 
 def ingest(
@@ -67,7 +101,34 @@ def ingest(
     effort_col: Annotated[str, typer.Option("--effort-column")] = "effort",
     rename: Annotated[
         list[str] | None,
-        typer.Option("--rename", help="Wide Parquet: SOURCE=<joint>.<field>; repeatable."),
+        typer.Option(
+            "--rename",
+            help="Wide Parquet: SOURCE=<joint>.<field>, SOURCE a name or a regex matching "
+            r"whole names (e.g. 'JOINT_(.*)_pos=\1.position'); repeatable.",
+        ),
+    ] = None,
+    labels: Annotated[
+        list[str] | None,
+        typer.Option(
+            "--set",
+            help="KEY=VALUE label on every run added (scenario, behavior, ...); repeatable.",
+        ),
+    ] = None,
+    joint_topic: Annotated[
+        str | None, typer.Option("--joint-topic", help="JointState topic (default: detect).")
+    ] = None,
+    odom_topic: Annotated[
+        str | None, typer.Option("--odom-topic", help="Odometry topic (default: detect).")
+    ] = None,
+    wrench_topic: Annotated[
+        list[str] | None,
+        typer.Option(
+            "--wrench-topic",
+            help="l_foot=TOPIC or r_foot=TOPIC (default: /l_foot/wrench, /r_foot/wrench).",
+        ),
+    ] = None,
+    imu_topic: Annotated[
+        str | None, typer.Option("--imu-topic", help="Imu topic (default: /imu).")
     ] = None,
     follow_links: Annotated[
         bool,
@@ -84,8 +145,9 @@ def ingest(
 
     Prints the table of sources and the counts on stdout, one `Error: ...` line a failed file
     on stderr, and raises `typer.Exit(1)` when any file failed. A bad option (`--rename`,
-    `--layout`, `--time-unit`, `--robot`) raises the ingest stage's error (`IngestError`),
-    as does the first bad file under `strict`; `trajcheck` turns those into `Error: ...`.
+    `--layout`, `--time-unit`, `--robot`, `--set`, `--wrench-topic`) raises the ingest stage's
+    error (`IngestError`), as does the first bad file under `strict`; `trajcheck` turns those
+    into `Error: ...`.
     """
     from trajcheck.ingest import ParquetMapping, ingest_paths
 
@@ -111,6 +173,8 @@ def ingest(
             com=com,
             progress=lambda done, total, path: bar.update(task, completed=done, total=total),
             follow_links=follow_links,
+            labels=parse_labels(labels),
+            topics=parse_topics(joint_topic, odom_topic, wrench_topic, imu_topic),
         )
     print_report(report, lake)
     if not report.ok:

@@ -112,7 +112,7 @@ def test_bit_flips_fail_cleanly_or_leave_only_valid_values(tmp_path: Path, fmt: 
         row = Lake(lake).runs().iloc[0]
         assert row["n_samples"] <= 120
         df = Lake(lake).read_run(row["run_id"])
-        values = df.drop(columns=["t_ns", "t"]).to_numpy(dtype=float)
+        values = df.drop(columns=["run_id", "t_ns", "t"]).to_numpy(dtype=float)
         assert np.all(np.isfinite(values) | np.isnan(values))
         assert np.nanmax(np.abs(values)) < 1e7
         assert df["t_ns"].is_monotonic_increasing

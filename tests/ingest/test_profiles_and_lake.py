@@ -111,7 +111,7 @@ def test_lake_api(tmp_path: Path) -> None:
     assert len(one) == 1
     run_id = one.iloc[0]["run_id"]
     df = lake.read_run(run_id, columns=["l_leg_kny.position"])
-    assert list(df.columns) == ["t_ns", "t", "l_leg_kny.position"]
+    assert list(df.columns) == ["run_id", "t_ns", "t", "l_leg_kny.position"]
     assert df["t"].is_monotonic_increasing
     assert df["t"].iloc[0] == 0.0
     got = {rid: len(d) for rid, d in lake.iter_runs()}

@@ -188,6 +188,7 @@ def test_long_parquet_with_two_runs_gives_two_runs(tmp_path: Path) -> None:
     assert "no CoM" in runs.loc["a", "notes"]
     b = lake.read_run(runs.loc["b", "run_id"])
     assert list(b.columns) == [
+        "run_id",
         "t_ns",
         "t",
         "hip.position",
