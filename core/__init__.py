@@ -1,9 +1,10 @@
 """What every stage shares: the robot description, atomic files, the JSON and TOML formats.
 
-`trajcheck.core.robot` (the Atlas-like parameter table and its URDF) and
-`trajcheck.core.kinematics` (centre of mass by forward kinematics) are read by the simulator
-and by ingest alike, so neither has to import the other; they are imported by module path
-(torch loads only with the kinematics). `files`, `jsonio`, `toml` and `parquet` (page
+`trajcheck.core.robot` (the Atlas-like parameter table and its URDF), `trajcheck.core.urdf` (any
+URDF's tree, masses and limits), `trajcheck.core.chain` (the fast CoM chain, numpy and numba) and
+`trajcheck.core.kinematics` (the CoM by pytorch-kinematics) are read by the simulator and by
+ingest alike, so neither has to import the other; they are imported by module path (torch loads
+only with the kinematics). `files`, `jsonio`, `toml` and `parquet` (page
 checksums) are the single home of the on-disk conventions every writer and reader uses.
 """
 

@@ -8,6 +8,7 @@ give NaN output rows: nothing is invented for missing samples.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -23,7 +24,40 @@ if TYPE_CHECKING:
 
 __all__ = ["CenterOfMass", "quat_to_matrix"]
 
+#: The Atlas-like robot's feet: the default stance-foot candidates when a URDF has both.
 _FEET = ("l_foot", "r_foot")
+
+
+def _tf(xyz: Sequence[float], rpy: Sequence[float]) -> pk.Transform3d:
+    rot = pk.quaternion_from_euler(torch.tensor(rpy, dtype=torch.float64), "sxyz")
+    return pk.Transform3d(rot=rot, pos=torch.tensor(xyz, dtype=torch.float64), dtype=torch.float64)
+
+
+def float64_chain(text: str) -> pk.Chain:
+    """The URDF's pytorch-kinematics chain with every constant parsed in float64.
+
+    `pk.build_chain_from_urdf` rounds joint origins and axes to float32 (about 1e-8 m off on
+    this robot); rebuilding the frames' offsets and axes from the parsed URDF keeps full
+    precision. The oracle the fast chain (`trajcheck.core.chain`) is tested against.
+    """
+    parsed = pk.URDF.from_xml_string(text)
+    joints = {j.name: j for j in parsed.joints}
+    links = parsed.link_map
+    chain = pk.build_chain_from_urdf(text)
+    stack = [chain._root]  # the frame tree is public data; the Chain's own root attribute
+    while stack:
+        f = stack.pop()
+        j = joints.get(f.joint.name)
+        if j is not None:
+            o = j.origin
+            f.joint.offset = _tf(o.xyz, o.rpy) if o is not None else _tf((0, 0, 0), (0, 0, 0))
+            xyz = j.axis if j.axis is not None else (0.0, 0.0, 1.0)
+            axis = torch.tensor(xyz, dtype=torch.float64)
+            f.joint.axis = axis / torch.linalg.norm(axis)
+        lo = links[f.link.name].origin
+        f.link.offset = _tf(lo.xyz, lo.rpy) if lo is not None else _tf((0, 0, 0), (0, 0, 0))
+        stack.extend(f.children)
+    return pk.Chain(chain._root, dtype=torch.float64)
 
 
 def quat_to_matrix(quat: torch.Tensor) -> torch.Tensor:
@@ -49,7 +83,14 @@ class CenterOfMass:
     com.position(q, base_pos, base_quat) # (B, 3) m in the world
     """
 
-    def __init__(self, urdf_path: str | Path | None = None, device: str | None = None) -> None:
+    def __init__(
+        self,
+        urdf_path: str | Path | None = None,
+        device: str | None = None,
+        *,
+        feet: Sequence[str] | None = None,
+        exact: bool = False,
+    ) -> None:
         path = robot_urdf_path() if urdf_path is None else Path(urdf_path)
         try:
             text = path.read_text(encoding="utf-8")
@@ -58,7 +99,7 @@ class CenterOfMass:
         self.urdf_path = path
         self.device = torch.device("cpu" if device is None else device)
         try:
-            chain = pk.build_chain_from_urdf(text)
+            chain = float64_chain(text) if exact else pk.build_chain_from_urdf(text)
             parsed = pk.URDF.from_xml_string(text)
         except Exception as err:  # the parser raises bare Exceptions on malformed XML
             raise KinematicsError(f"{path}: not a URDF pytorch-kinematics can read: {err}") from err
@@ -87,7 +128,10 @@ class CenterOfMass:
         self._c = torch.tensor([[*c, 1.0] for c in coms], dtype=torch.float64, device=self.device)
         self._identity = torch.tensor([0.0, 0.0, 0.0, 1.0], dtype=torch.float64, device=self.device)
         self._frames = self._chain.get_frame_indices(*self.link_names)
-        self._foot_frames = self._chain.get_frame_indices(*_FEET)
+        link_set = {lk.name for lk in parsed.links}
+        self.feet = tuple(
+            feet if feet is not None else (_FEET if link_set.issuperset(_FEET) else ())
+        )
 
     # -- input handling -------------------------------------------------------------------------
     def _tensor(self, x: ArrayLike | torch.Tensor, cols: int, name: str) -> torch.Tensor:
@@ -206,17 +250,20 @@ class CenterOfMass:
     def position_in_stance_foot(self, q: ArrayLike | torch.Tensor) -> torch.Tensor:
         """CoM in the stance foot's frame, (B, 3) m, without a base pose (as the paper does).
 
-        q: (B, J) rad. The stance foot is the one lower in the pelvis frame (z), the pelvis
-        taken as level.
+        q: (B, J) rad. The stance foot is the one of `feet` lowest in the pelvis frame (z; the
+        first on a tie), the pelvis taken as level.
         """
+        if not self.feet:
+            raise KinematicsError(f"{self.urdf_path}: no feet named: no stance-foot frame")
         q = self._tensor(q, len(self.joint_names), "q")
         bad = self._nan_rows(q)
         q = torch.where(bad[:, None], torch.zeros_like(q), q)
         fk = self._chain.forward_kinematics(self._chain_q(q))
         com = self._pelvis_com(q)
-        left, right = (fk[n].get_matrix() for n in _FEET)
-        use_left = (left[:, 2, 3] <= right[:, 2, 3])[:, None, None]
-        foot = torch.where(use_left, left, right)
+        foot = fk[self.feet[0]].get_matrix()
+        for name in self.feet[1:]:
+            other = fk[name].get_matrix()
+            foot = torch.where((other[:, 2, 3] < foot[:, 2, 3])[:, None, None], other, foot)
         R, p = foot[:, :3, :3], foot[:, :3, 3]
         out = torch.einsum("bji,bj->bi", R, com - p)  # R^T (c - p)
         return out.masked_fill(bad[:, None], float("nan"))

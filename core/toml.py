@@ -1,12 +1,14 @@
 """TOML files named by path or by the name of one shipped in datasets/, with key checks.
 
-Scenarios and recipes are read the same way: `read_named_toml` finds and reads the file,
-`parse_toml` parses it, `check_keys` refuses any key nobody reads (a typo must not be a silent
-default). Every error names the file (and the table) and is the caller's exception type.
+Scenarios, recipes and robot profiles are read the same way: `read_named_toml` finds and reads
+the file, `parse_toml` parses it, `check_keys` refuses any key nobody reads (a typo must not be
+a silent default). Every error names the file (and the table) and is the caller's exception type.
+`toml_value` writes one value (the files trajcheck generates).
 """
 
 from __future__ import annotations
 
+import json
 from collections.abc import Iterable, Mapping
 from pathlib import Path
 from typing import Any
@@ -16,7 +18,7 @@ try:
 except ModuleNotFoundError:  # Python 3.10: the same parser, packaged as tomli
     import tomli as tomllib
 
-__all__ = ["check_keys", "parse_toml", "read_named_toml"]
+__all__ = ["check_keys", "parse_toml", "read_named_toml", "toml_value"]
 
 
 def read_named_toml(
@@ -58,3 +60,16 @@ def check_keys(
     unknown = sorted(set(table) - set(known))
     if unknown:
         raise error(f"{where}: unknown key {unknown[0]!r} (known: {', '.join(known)})")
+
+
+def toml_value(v: Any) -> str:
+    """A TOML value's text: bool, int, float, string, or a list of those (one line)."""
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, int | float):
+        return repr(v)
+    if isinstance(v, str):
+        return json.dumps(v)  # a TOML basic string is a JSON string
+    if isinstance(v, list | tuple):
+        return "[" + ", ".join(toml_value(x) for x in v) + "]"
+    raise TypeError(f"cannot write {type(v).__name__} to TOML")

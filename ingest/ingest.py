@@ -25,7 +25,7 @@ from trajcheck.ingest.labels import apply_labels, check_labels
 from trajcheck.ingest.lake import Lake
 from trajcheck.ingest.layout import runs_file
 from trajcheck.ingest.parquet_source import ParquetMapping, ParquetSource
-from trajcheck.ingest.profiles import RobotProfile, get_profile
+from trajcheck.ingest.profiles import RobotProfile, ingest_profile
 from trajcheck.ingest.runs_row import (
     make_run_id,
     rate_stats,
@@ -119,11 +119,14 @@ def ingest_paths(
     follow_links: bool = False,
     labels: Mapping[str, str] | None = None,
     topics: BagTopics | None = None,
+    urdf: str | Path | None = None,
 ) -> IngestReport:
     """Ingest bags and Parquet files (files, folders searched recursively, globs) into `lake`.
 
     strict: raise the first source's error instead of going on with the others.
-    robot: a profile name (see `builtin_profiles`); None detects it from the joint names.
+    robot: a profile name (built in or saved in the lake) or a profile file (.toml, .urdf);
+        None detects a built-in one from the joint names. urdf: the robot's URDF (`robot`
+        then names the profile). A profile from a file is saved in the lake (LAKE/robots/).
     mapping: Parquet column names; com: compute derived CoM channels where the robot is known.
     rows_per_piece: samples decoded before they are written; bounds memory.
     commit_hook: called with a stage name at each commit step (tests kill an ingest there).
@@ -142,7 +145,7 @@ def ingest_paths(
         raise LakeError(f"{lake.path}: cannot create the lake folder: {_why(err)}") from err
     sweep(lake.path)
     opts = _Options(
-        profile=None if robot is None else get_profile(robot),
+        profile=ingest_profile(lake.path, robot, urdf),
         mapping=mapping or ParquetMapping(),
         rows_per_piece=rows_per_piece,
         com=com,
@@ -345,8 +348,8 @@ class _Staging:
                 continue
             values = piece.flat()
             if self.with_com:
-                self.frame = com_mod.com_frame(piece)
-                com = com_mod.com_values(piece, profile.joint_names, device=self.opts.device)
+                self.frame = com_mod.com_frame(piece, profile)
+                com = com_mod.com_values(piece, profile, device=self.opts.device)
                 values = np.concatenate([values, com], axis=1)
             if self.n_sensors:
                 sensors = piece.sensors

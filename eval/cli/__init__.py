@@ -1,9 +1,9 @@
 """The `trajcheck` command: a thin typer layer over the stages' Python APIs.
 
-Each command group lives in its own module (`simulate`, `ingest`, `detect`, `calibrate`,
-`report`, `run`, `info`, `compare`, `demo`); each command is a plain function there (`detect.fit`,
-`ingest.ingest`, ...) that parses options, calls the API and prints, and can be called and
-tested without typer. Each module's `register(app)` adds its commands to `app`, wrapped in
+Each command group lives in its own module (`simulate`, `ingest`, `detect`, `calibrate`, `report`,
+`run`, `info`, `compare`, `demo`, `robots`); each command is a plain function there (`detect.fit`,
+`ingest.ingest`, ...) that parses options, calls the API and prints, and can be called and tested
+without typer. Each module's `register(app)` adds its commands to `app`, wrapped in
 `support.user_errors`: library errors become one `Error: ...` line and exit status 1, never a
 traceback. Importing this package loads no stage (no torch): `trajcheck --help` starts fast.
 Global options: `--version`, and `--verbose` (third-party warnings and log records, which stay
@@ -25,6 +25,7 @@ from trajcheck.eval.cli import (
     info,
     ingest,
     report,
+    robots,
     run,
     simulate,
 )
@@ -68,7 +69,7 @@ def options(
     quiet(verbose)
 
 
-for _module in (simulate, ingest, detect, calibrate, report, run, info, compare, demo):
+for _module in (simulate, ingest, detect, calibrate, report, run, info, compare, demo, robots):
     _module.register(app)
 
 

@@ -77,8 +77,14 @@ def ingest(
     robot: Annotated[
         str | None,
         typer.Option(
-            "--robot", help="Robot profile (e.g. atlas_like); default: detect from names."
+            "--robot",
+            help="Robot profile: a name (`trajcheck robots`) or a profile .toml; with --urdf, "
+            "the name to save it under. Default: detect from the joint names.",
         ),
+    ] = None,
+    urdf: Annotated[
+        Path | None,
+        typer.Option("--urdf", help="The robot's URDF (CoM from its inertials); kept in the lake."),
     ] = None,
     com: Annotated[
         bool, typer.Option("--com/--no-com", help="Derive CoM channels if known.")
@@ -145,9 +151,9 @@ def ingest(
 
     Prints the table of sources and the counts on stdout, one `Error: ...` line a failed file
     on stderr, and raises `typer.Exit(1)` when any file failed. A bad option (`--rename`,
-    `--layout`, `--time-unit`, `--robot`, `--set`, `--wrench-topic`) raises the ingest stage's
-    error (`IngestError`), as does the first bad file under `strict`; `trajcheck` turns those
-    into `Error: ...`.
+    `--layout`, `--time-unit`, `--robot`, `--urdf`, `--set`, `--wrench-topic`) raises the ingest
+    stage's error (`IngestError`), as does the first bad file under `strict`; `trajcheck` turns
+    those into `Error: ...`.
     """
     from trajcheck.ingest import ParquetMapping, ingest_paths
 
@@ -175,6 +181,7 @@ def ingest(
             follow_links=follow_links,
             labels=parse_labels(labels),
             topics=parse_topics(joint_topic, odom_topic, wrench_topic, imu_topic),
+            urdf=urdf,
         )
     print_report(report, lake)
     if not report.ok:

@@ -9,7 +9,6 @@ table refuses keys nobody reads, and every error names the file and the table.
 
 from __future__ import annotations
 
-import json
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
@@ -17,7 +16,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from trajcheck.core.datasets import datasets_dir
-from trajcheck.core.toml import check_keys, parse_toml, read_named_toml
+from trajcheck.core.toml import check_keys, parse_toml, read_named_toml, toml_value
 from trajcheck.eval.errors import RecipeError
 
 if TYPE_CHECKING:
@@ -280,16 +279,6 @@ def _parse_ingest(source: str, t: Any) -> bool:
 # --- scenarios ------------------------------------------------------------------------------
 
 
-def _toml_value(v: Any) -> str:
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, int | float):
-        return repr(v)
-    if isinstance(v, str):
-        return json.dumps(v)  # a TOML basic string is a JSON string
-    raise TypeError(f"cannot write {type(v).__name__} to TOML")
-
-
 def scenario_toml(
     name: str, steps: int, faults: Sequence[Mapping[str, Any]], recording: Mapping[str, Any]
 ) -> str:
@@ -297,13 +286,13 @@ def scenario_toml(
 
     faults: one table per fault (None values left out); recording: the [recording] overrides.
     """
-    lines = [f"name = {_toml_value(name)}", 'behavior = "walk"', f"steps = {steps}"]
+    lines = [f"name = {toml_value(name)}", 'behavior = "walk"', f"steps = {steps}"]
     for f in faults:
         lines.append("[[faults]]")
-        lines += [f"{k} = {_toml_value(v)}" for k, v in f.items() if v is not None]
+        lines += [f"{k} = {toml_value(v)}" for k, v in f.items() if v is not None]
     if recording:
         lines.append("[recording]")
-        lines += [f"{k} = {_toml_value(v)}" for k, v in recording.items()]
+        lines += [f"{k} = {toml_value(v)}" for k, v in recording.items()]
     return "\n".join(lines) + "\n"
 
 

@@ -3,8 +3,10 @@
 The peer is what a user would write without trajcheck: `AnyReader.messages()` and
 `deserialize` over every message of the same file, in the same process. Ingest includes
 decoding, cleaning, the Parquet write and the commit; it is timed with and without the derived
-CoM channels (forward kinematics dominates when they are on). Goal: ingest <= 0.5x the loop.
-Run with `make bench`.
+CoM channels. Goals: ingest <= 0.5x the loop without CoM, <= 1.0x with it. The CoM alone is timed
+too, per sample: the structure-of-arrays chain (`trajcheck.core.chain`, what ingest runs) against
+the pytorch-kinematics path it replaced (`trajcheck.core.kinematics`, position and velocity in
+one forward-mode pass, single-threaded as ingest ran it). Run with `make bench`.
 """
 
 from __future__ import annotations
@@ -42,7 +44,7 @@ def plain_loop(path: Path) -> int:
     return n
 
 
-def best_of(fn, repeat: int = 3) -> float:  # type: ignore[no-untyped-def]
+def best_of(fn, repeat: int = 5) -> float:  # type: ignore[no-untyped-def]
     times = []
     for _ in range(repeat):
         t = time.perf_counter()
@@ -69,6 +71,37 @@ def test_bench_ingest_vs_plain_loop(tmp_path: Path, fmt: str) -> None:
     print(
         f"\n{fmt}: {SECONDS * RATE} JointState + {SECONDS * RATE} Odometry messages; "
         f"plain AnyReader+deserialize loop {loop:.3f} s; ingest without CoM {no_com:.3f} s "
-        f"({no_com / loop:.2f}x); ingest with CoM {with_com:.3f} s ({with_com / loop:.2f}x); "
-        "goal <= 0.5x"
+        f"({no_com / loop:.2f}x, goal <= 0.5x); ingest with CoM {with_com:.3f} s "
+        f"({with_com / loop:.2f}x, goal <= 1.0x)"
+    )
+
+
+def test_bench_com_per_sample() -> None:
+    import torch
+
+    from trajcheck.core.chain import ComChain
+    from trajcheck.core.kinematics import CenterOfMass
+    from trajcheck.ingest.profiles import atlas_like_profile
+
+    rec = inputs.make_recording(4096, float(RATE))
+    q, qd, base = rec.pos, rec.vel, rec.base
+    profile = atlas_like_profile()
+    chain = ComChain(profile.model(), profile.joint_names, feet=profile.feet)
+    chain.world13(q, qd, base)  # compiles (or loads the cached kernel)
+    fast = best_of(lambda: chain.world13(q, qd, base, twist_in_child=False))
+    oracle = CenterOfMass()
+    qt, qdt = torch.from_numpy(q), torch.from_numpy(qd)
+    pos, quat = torch.from_numpy(base[:, :3]), torch.from_numpy(base[:, 3:7])
+    tangent = (qdt, torch.from_numpy(base[:, 7:10]), torch.zeros_like(quat))
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        with torch.no_grad():
+            slow = best_of(lambda: torch.func.jvp(oracle.position, (qt, pos, quat), tangent))
+    finally:
+        torch.set_num_threads(threads)
+    n = len(q)
+    print(
+        f"\nCoM and CoM velocity, 28 joints, {n} samples: chain {fast / n * 1e6:.2f} us/sample; "
+        f"pytorch-kinematics {slow / n * 1e6:.1f} us/sample ({slow / fast:.0f}x slower)"
     )

@@ -106,7 +106,7 @@ def test_com_channels_match_the_simulators_forward_kinematics(tmp_path: Path) ->
     row = lake.runs().iloc[0]
     assert row["com_frame"] == "world"
     df = lake.read_run(row["run_id"])
-    com = CenterOfMass()
+    com = CenterOfMass(exact=True)
     want = com.position(rec.pos, rec.base[:, :3], rec.base[:, 3:7]).numpy()
     np.testing.assert_allclose(df[["com.x", "com.y", "com.z"]].to_numpy(), want, atol=1e-12)
     assert np.isnan(df["com.x"].iloc[4])
@@ -129,11 +129,12 @@ def test_without_odometry_com_is_in_the_stance_foot_frame(tmp_path: Path) -> Non
     row = lake.runs().iloc[0]
     assert row["com_frame"] == "stance_foot"
     df = lake.read_run(row["run_id"])
-    want = CenterOfMass().position_in_stance_foot(rec.pos).numpy()
+    com = CenterOfMass(exact=True)
+    want = com.position_in_stance_foot(rec.pos).numpy()
     np.testing.assert_allclose(df[["com.x", "com.y", "com.z"]].to_numpy(), want, atol=1e-12)
     # Velocity: the exact derivative agrees with a finite difference of the positions.
     h = 1e-6
-    fd = (CenterOfMass().position_in_stance_foot(rec.pos + h * rec.vel).numpy() - want) / h
+    fd = (com.position_in_stance_foot(rec.pos + h * rec.vel).numpy() - want) / h
     got = df[["com.vx", "com.vy", "com.vz"]].to_numpy()
     assert np.isnan(got[5]).all()
     assert np.isnan(fd[5]).all()

@@ -60,7 +60,7 @@ def test_simulator_output_round_trips(tmp_path: Path, fmt: str) -> None:
         name = JOINT_NAMES[j]
         np.testing.assert_array_equal(df[f"{name}.position"].to_numpy(), rec.position[:, j])
         np.testing.assert_array_equal(df[f"{name}.effort"].to_numpy(), rec.effort[:, j])
-    com = CenterOfMass()
+    com = CenterOfMass(exact=True)
     want_p = com.position(rec.position, rec.base_pos, rec.base_quat).numpy()
     want_v = com.velocity(rec.position, rec.velocity, rec.base_pos, rec.base_quat,
                           rec.base_lin_vel, rec.base_ang_vel).numpy()  # fmt: skip
