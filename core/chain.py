@@ -41,7 +41,8 @@ class ComChain:
     chain.world(q, qd, pos, quat, lin, ang)   # in the world, from the base pose and twist
 
     joint_names: the columns of q and qd (every movable joint of the URDF, any order).
-    com_links: the links whose mass counts (default: every link with a mass).
+    com_links: the links whose mass counts (default: every link with a mass); a joint that
+        moves none of them nor a foot (`needed_joints` lists the others) may be NaN.
     feet: links for the stance frame (none: `stance` is refused).
     """
 
@@ -75,9 +76,17 @@ class ComChain:
             weight[index[n]] = m / self.total_mass
             com[index[n]] = model.link(n).com
         #: The chain as structure of arrays, one row a link in tree order (see `_kernel`).
-        self._arrays = (parent, kind, col, R0, p0, axis, weight, com)
         self.feet = tuple(feet)
         self._feet_idx = [index[n] for n in feet]
+        # The joints between the root and a CoM link or a foot: only their values matter (a
+        # gripper left out of com_links may be missing from the log).
+        needed = np.zeros(len(self.links), dtype=bool)
+        for i in [*(index[n] for n in chosen), *self._feet_idx]:
+            while i and not needed[i]:
+                needed[i], i = True, int(parent[i])
+        need = np.array(sorted(int(col[i]) for i in np.flatnonzero(needed) if col[i] >= 0))
+        self.needed_joints = tuple(self.joint_names[c] for c in need)
+        self._arrays = (need.astype(np.int64), parent, kind, col, R0, p0, axis, weight, com)
 
     # -- public API ---------------------------------------------------------------------------
     def _check(self, name: str, x: np.ndarray, cols: int) -> np.ndarray:
@@ -175,14 +184,15 @@ def _compile(model: UrdfModel, joint_names: tuple[str, ...]) -> tuple:
 
 @njit(cache=True)
 def _kernel(  # pragma: no cover - compiled
-    q, qd, mode, base, child, parent, kind, col, R0, p0, axis, weight, com, feet, out_p, out_v
+    q, qd, mode, base, child, need, parent, kind, col, R0, p0, axis, weight, com, feet, out_p, out_v
 ):
     """CoM (B, 3) and its velocity (B, 3) into out_p, out_v, in the frame `mode` says: the
     root's, the lowest of `feet` (link indices), or the world's from `base` (B, 13; its twist in
     the root frame when `child`). One sample at a time, every link's rotation R, origin p,
     angular velocity w and origin velocity v kept in (L, 3[, 3]) arrays; a hinge turns by
     Rodrigues' formula, R = M (I + sin(q) K + (1 - cos(q)) K^2). A NaN among a sample's
-    positions (q, base pose) makes both outputs NaN, among its velocities the velocity only."""
+    positions (q[need], base pose) makes both outputs NaN, among its velocities the velocity
+    only; the other joints move links that count for nothing."""
     L = parent.shape[0]
     R = np.zeros((L, 3, 3))
     p = np.zeros((L, 3))
@@ -195,12 +205,12 @@ def _kernel(  # pragma: no cover - compiled
     for r in range(3):
         R[0, r, r] = 1.0
     for b in range(q.shape[0]):
-        pose_bad = np.isnan(q[b]).any() or (mode == _WORLD and np.isnan(base[b, :7]).any())
+        pose_bad = _any_nan(q[b], need) or (mode == _WORLD and np.isnan(base[b, :7]).any())
         if pose_bad:
             out_p[b] = np.nan
             out_v[b] = np.nan
             continue
-        twist_bad = np.isnan(qd[b]).any() or (mode == _WORLD and np.isnan(base[b, 7:]).any())
+        twist_bad = _any_nan(qd[b], need) or (mode == _WORLD and np.isnan(base[b, 7:]).any())
         c0 = c1 = c2 = 0.0
         v0 = v1 = v2 = 0.0
         for i in range(1, L):
@@ -286,6 +296,15 @@ def _kernel(  # pragma: no cover - compiled
             _to_world(base[b], child, c0, c1, c2, v0, v1, v2, M, out_p[b], out_v[b])
         if twist_bad:
             out_v[b] = np.nan
+
+
+@njit(cache=True)
+def _any_nan(row, idx):  # pragma: no cover - compiled
+    """Whether row[idx] holds a NaN (without the copy fancy indexing makes)."""
+    for c in idx:  # noqa: SIM110 - a generator in any() does not compile in numba
+        if np.isnan(row[c]):
+            return True
+    return False
 
 
 @njit(cache=True)

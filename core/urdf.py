@@ -17,7 +17,15 @@ from dataclasses import dataclass
 
 from trajcheck.core.errors import KinematicsError
 
-__all__ = ["MOVABLE", "UrdfJoint", "UrdfLink", "UrdfModel", "parse_urdf", "rpy_matrix"]
+__all__ = [
+    "MOVABLE",
+    "JointLimits",
+    "UrdfJoint",
+    "UrdfLink",
+    "UrdfModel",
+    "parse_urdf",
+    "rpy_matrix",
+]
 
 #: Joint types with a coordinate in the logs, in the order they may appear.
 MOVABLE = ("revolute", "continuous", "prismatic")
@@ -36,9 +44,19 @@ class UrdfLink:
 
 
 @dataclass(frozen=True)
+class JointLimits:
+    """A joint's URDF limits (rad or m, rad/s or m/s, N m or N); None where it gives none (a
+    continuous joint has no position limits)."""
+
+    lower: float | None = None
+    upper: float | None = None
+    velocity: float | None = None
+    effort: float | None = None
+
+
+@dataclass(frozen=True)
 class UrdfJoint:
-    """A joint: origin (xyz m, rpy rad) in the parent frame, unit axis, limits (rad or m; None
-    when the URDF has none, as for a continuous joint), effort (N m or N) and velocity."""
+    """A joint: origin (xyz m, rpy rad) in the parent frame, unit axis, limits."""
 
     name: str
     kind: str
@@ -47,10 +65,7 @@ class UrdfJoint:
     xyz: Vec3
     rpy: Vec3
     axis: Vec3
-    lower: float | None = None
-    upper: float | None = None
-    effort: float | None = None
-    velocity: float | None = None
+    limits: JointLimits = JointLimits()
 
 
 @dataclass(frozen=True)
@@ -157,10 +172,12 @@ def _joint(el: ET.Element, source: str) -> UrdfJoint:
     lim = el.find("limit")
     return UrdfJoint(
         name, kind, str(parent.get("link")), str(child.get("link")), xyz, rpy, axis,
-        lower=None if kind == "continuous" else _opt_float(lim, "lower", f"{where} limit"),
-        upper=None if kind == "continuous" else _opt_float(lim, "upper", f"{where} limit"),
-        effort=_opt_float(lim, "effort", f"{where} limit"),
-        velocity=_opt_float(lim, "velocity", f"{where} limit"),
+        JointLimits(
+            lower=None if kind == "continuous" else _opt_float(lim, "lower", f"{where} limit"),
+            upper=None if kind == "continuous" else _opt_float(lim, "upper", f"{where} limit"),
+            velocity=_opt_float(lim, "velocity", f"{where} limit"),
+            effort=_opt_float(lim, "effort", f"{where} limit"),
+        ),
     )  # fmt: skip
 
 

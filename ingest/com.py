@@ -83,3 +83,25 @@ def com_values(
         out[sl, :3] = pos
         out[sl, 3:] = vel
     return out
+
+
+def reported(piece: Piece, seen: np.ndarray | None) -> np.ndarray:
+    """(J,) bool: the joints with a position in `piece` or in the pieces before (`seen`)."""
+    now = ~np.isnan(piece.joints[:, :, 0]).all(axis=0)
+    return now if seen is None else seen | now
+
+
+def unreported_note(profile: RobotProfile, seen: np.ndarray | None) -> str | None:
+    """The run note when a joint the CoM needs (one that moves a CoM link or a foot) never had
+    a position, so that the CoM is null throughout; else None."""
+    if seen is None or seen.all():
+        return None
+    needed = set(_chain(profile).needed_joints)
+    missing = [n for n, ok in zip(profile.joint_names, seen, strict=True) if not ok and n in needed]
+    if not missing:
+        return None
+    more = f" and {len(missing) - 5} more" if len(missing) > 5 else ""
+    return (
+        f"no CoM: the log never gives a position of {', '.join(missing[:5])}{more} "
+        f"(robot {profile.name}); a profile's com_links can leave out the links they move"
+    )

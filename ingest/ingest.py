@@ -336,6 +336,7 @@ class _Staging:
     with_com: bool = False
     frame: str | None = None
     n_sensors: int = 0
+    reported: np.ndarray | None = None  # (J,) joints with a position so far (CoM runs)
 
     def stage(self) -> tuple[RunWriter, RobotProfile]:
         """Clean and stage every piece; the run's writer and profile. SourceError when empty."""
@@ -351,6 +352,7 @@ class _Staging:
                 self.frame = com_mod.com_frame(piece, profile)
                 com = com_mod.com_values(piece, profile, device=self.opts.device)
                 values = np.concatenate([values, com], axis=1)
+                self.reported = com_mod.reported(piece, self.reported)
             if self.n_sensors:
                 sensors = piece.sensors
                 if sensors is None:
@@ -363,6 +365,9 @@ class _Staging:
                 f"{self.run.source.path}: no valid sample to ingest"
                 + (f" (dropped: {dict(dropped)})" if dropped else "")
             )
+        note = com_mod.unreported_note(self.profile, self.reported)
+        if note:
+            self.run.notes.append(note)
         return self.writer, self.profile
 
     def _open(self) -> tuple[RunWriter, RobotProfile]:

@@ -36,23 +36,13 @@ from trajcheck.core.errors import CoreError
 from trajcheck.core.files import write_text_atomic
 from trajcheck.core.robot import v1_aliases
 from trajcheck.core.toml import check_keys, parse_toml, toml_value
-from trajcheck.core.urdf import UrdfModel, parse_urdf
+from trajcheck.core.urdf import JointLimits, UrdfModel, parse_urdf
 from trajcheck.ingest.errors import ProfileError
 
 #: The lake's folder of robot profiles (LAKE/robots/<name>.toml and <name>.urdf).
 ROBOTS = "robots"
 _NAME = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_.-]*")
 _KEYS = ("urdf", "name", "com_links", "feet", "aliases", "urdf_sha256")
-
-
-@dataclass(frozen=True)
-class JointLimits:
-    """A joint's URDF limits (rad or m, rad/s or m/s, N m or N); None where it gives none."""
-
-    lower: float | None = None
-    upper: float | None = None
-    velocity: float | None = None
-    effort: float | None = None
 
 
 @dataclass(frozen=True)
@@ -148,7 +138,7 @@ def profile_from_urdf(
     if unknown:
         raise ProfileError(f"{origin}: robot {model.name!r} has no link {unknown[0]!r}")
     chosen = model.massive_links if com_links is None else com_links
-    limits = {j.name: JointLimits(j.lower, j.upper, j.velocity, j.effort) for j in model.movable}
+    limits = {j.name: j.limits for j in model.movable}
     return RobotProfile(
         name=name or model.name,
         joint_names=tuple(j.name for j in model.movable),

@@ -47,7 +47,18 @@ from trajcheck.ingest.errors import IngestError
 from trajcheck.model.errors import ModelError
 from trajcheck.simulate.errors import ScenarioError, SimulateError
 
-PLANNED = ("simulate", "ingest", "fit", "score", "calibrate", "report", "run", "info", "demo")
+PLANNED = (
+    "simulate",
+    "ingest",
+    "fit",
+    "score",
+    "calibrate",
+    "report",
+    "run",
+    "info",
+    "demo",
+    "robots",
+)
 runner = CliRunner()
 
 

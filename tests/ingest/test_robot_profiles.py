@@ -34,8 +34,8 @@ def joint_motion(urdf: Path, n: int, rate: float, seed: int) -> Recording:
     t = np.arange(n) / rate
     pos, vel = [], []
     for j in model.movable:
-        lo = -1.0 if j.lower is None else j.lower
-        hi = 1.0 if j.upper is None else j.upper
+        lo = -1.0 if j.limits.lower is None else j.limits.lower
+        hi = 1.0 if j.limits.upper is None else j.limits.upper
         mid, amp = (lo + hi) / 2, 0.4 * (hi - lo)
         f, ph = rng.uniform(0.3, 1.2), rng.uniform(0, 2 * np.pi)
         pos.append(mid + amp * np.sin(2 * np.pi * f * t + ph))
@@ -62,9 +62,12 @@ def trunk_motion(t_ns: np.ndarray) -> np.ndarray:
     return base
 
 
-def pybullet_com(urdf: Path, names, q: np.ndarray, base: np.ndarray | None) -> np.ndarray:
+def pybullet_com(
+    urdf: Path, names, q: np.ndarray, base: np.ndarray | None, without: tuple[str, ...] = ()
+) -> np.ndarray:
     """(N, 3) CoM from PyBullet's link states (the inertial frames' world positions) and the
-    URDF's masses, with the root link's frame placed at the base pose (or at the origin)."""
+    URDF's masses, with the root link's frame placed at the base pose (or at the origin);
+    the links `without` left out."""
     model = parse_urdf(urdf.read_text(), str(urdf))
     cid = pybullet.connect(pybullet.DIRECT)
     try:
@@ -72,7 +75,8 @@ def pybullet_com(urdf: Path, names, q: np.ndarray, base: np.ndarray | None) -> n
         joints = [pybullet.getJointInfo(body, i, physicsClientId=cid)
                   for i in range(pybullet.getNumJoints(body, physicsClientId=cid))]  # fmt: skip
         col = {info[1].decode(): i for i, info in enumerate(joints)}
-        link_mass = [model.link(info[12].decode()).mass for info in joints]
+        link_mass = [0.0 if info[12].decode() in without else model.link(info[12].decode()).mass
+                     for info in joints]  # fmt: skip
         root = model.link(model.root)
         out = []
         for k in range(len(q)):
@@ -229,3 +233,29 @@ def test_bad_urdfs_are_one_line_errors(tmp_path: Path, text: str, message: str) 
     assert message in result.output
     assert str(urdf) in result.output
     assert "Traceback" not in result.output
+
+
+def test_a_log_without_the_gripper_gets_a_com_from_a_profile_that_leaves_it_out(
+    tmp_path: Path,
+) -> None:
+    rec = joint_motion(PANDA, 40, 100.0, seed=3)
+    arm = [i for i, n in enumerate(rec.names) if "finger" not in n]
+    rec.names = tuple(rec.names[i] for i in arm)
+    rec.pos, rec.vel, rec.eff = rec.pos[:, arm], rec.vel[:, arm], rec.eff[:, arm]
+    bag = write_bag(tmp_path / "arm_only", "ros1", rec)
+    ingest([str(bag), "--lake", str(tmp_path / "lake"), "--urdf", str(PANDA)])
+    row = Lake(tmp_path / "lake").runs().iloc[0]
+    assert "no CoM: the log never gives a position of panda_finger_joint1" in row["notes"]
+    assert Lake(tmp_path / "lake").read_run(row["run_id"])[COM].isna().all().all()
+    fingers = ("panda_leftfinger", "panda_rightfinger")
+    links = [lk.name for lk in parse_urdf(PANDA.read_text()).links if lk.name not in fingers]
+    profile = tmp_path / "arm.toml"
+    quoted = ", ".join(f'"{n}"' for n in links)
+    profile.write_text(f'name = "panda_arm"\nurdf = "{PANDA}"\ncom_links = [{quoted}]\n')
+    ingest([str(bag), "--lake", str(tmp_path / "lake2"), "--urdf", str(profile)])
+    lake = Lake(tmp_path / "lake2")
+    row = lake.runs().iloc[0]
+    assert not isinstance(row["notes"], str) or "no CoM" not in row["notes"]
+    got = lake.read_run(row["run_id"])[COM].to_numpy()
+    want = pybullet_com(PANDA, rec.names, rec.pos, None, without=fingers)
+    assert np.abs(got - want).max() < 1e-6
