@@ -9,18 +9,31 @@ PY := $(VENV)/bin/python
 # (the default pin matches the CPU wheel kept on this project's build machines).
 TORCH_SPEC ?= torch==2.13.0
 STAMP := $(VENV)/.trajcheck-installed
+# `make demo` needs the package alone (no test tools, no Ray, no baselines): its own, lighter
+# install, skipped where `make test`'s full one is already there.
+DEMO_STAMP := $(VENV)/.trajcheck-demo-installed
 
 .PHONY: install demo test lint format bench clean
 
-$(STAMP): pyproject.toml
+# The venv and torch, first, for both installs.
+define venv_and_torch
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -c "import torch" 2>/dev/null || $(PY) -m pip install --quiet $(TORCH_SPEC)
+endef
+
+$(STAMP): pyproject.toml
+	$(venv_and_torch)
 	$(PY) -m pip install --quiet -e ".[dev,ray,baselines]"
+	touch $@
+
+$(DEMO_STAMP): pyproject.toml
+	$(venv_and_torch)
+	test $(STAMP) -nt pyproject.toml || $(PY) -m pip install --quiet -e .
 	touch $@
 
 install: $(STAMP)
 
-demo: $(STAMP)
+demo: $(DEMO_STAMP)
 	$(VENV)/bin/trajcheck demo
 
 test: $(STAMP)

@@ -22,8 +22,10 @@ from trajcheck.eval.cli import (
     compare,
     demo,
     detect,
+    export,
     info,
     ingest,
+    plot,
     report,
     robots,
     run,
@@ -69,7 +71,20 @@ def options(
     quiet(verbose)
 
 
-for _module in (simulate, ingest, detect, calibrate, report, run, info, compare, demo, robots):
+for _module in (
+    simulate,
+    ingest,
+    detect,
+    calibrate,
+    report,
+    plot,
+    export,
+    run,
+    info,
+    compare,
+    demo,
+    robots,
+):
     _module.register(app)
 
 

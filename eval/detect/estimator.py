@@ -53,6 +53,7 @@ from trajcheck.eval.detect.local_stats import (
 )
 from trajcheck.eval.detect.projection import project
 from trajcheck.eval.detect.scoring import ScoringModel, score_frame, score_run
+from trajcheck.eval.detect.sklearn_api import OutlierMethods
 from trajcheck.eval.errors import NotFittedError, TrainingDataError
 from trajcheck.model.threads import compute_threads
 
@@ -80,8 +81,11 @@ class _MappedSpline:
         return torch.as_tensor(out, dtype=torch.float64) / self.a**derivative
 
 
-class Detector:
+class Detector(OutlierMethods):
     """Anomaly detector of one behaviour, fitted on normal runs.
+
+    Besides `score` (SCORES' samples and runs tables), the sklearn outlier-detector methods
+    `score_samples`, `decision_function`, `predict`, per sample (`sklearn_api`).
 
     Parameters (all keyword-only; times in seconds, on the runs' own `t` axis):
       order, rho, knots, max_offset_s, time_scale: passed to `fit_runs` (the model curve).

@@ -5,10 +5,14 @@ figures.
     truth.py             ground truth per run from the lake (truth_from_lake, RunTruth)
     metrics.py           detection metrics as pure functions, `evaluate` for the report
     summary.py           the summary dict (summarize), its JSON and its tables
-    detector_figures.py  which flagged runs to draw, and the detector's curves for them
-    figures.py           drawing the panels of one run (PNG bytes)
+    detector_figures.py  a run's figure (run_figure), which flagged runs to draw, the detector's
+                         curves for them
+    figures.py           drawing one run's figure: score panel and channel panels (PNG bytes)
     pages.py             the summary as the terminal table, report.md and report.html text
     render.py            the report folder: write_report, build_report, report_from_paths
+    plot.py              `trajcheck plot`: the figure of any one run (plot_run)
+    mcap_export.py       `trajcheck export --mcap`: scores and flagged intervals for Foxglove
+    browser.py           report.html rendered by a headless Chromium (screenshot)
     values.py            loose numbers as finite floats or None
 
 Every name `trajcheck.eval.report` had when it was one module is importable from here.
@@ -21,8 +25,17 @@ from trajcheck.eval.report.detector_figures import (
     DetectorFigures,
     FigureSource,
     flagged_figures,
+    run_figure,
 )
-from trajcheck.eval.report.figures import Panel, channel_unit, render_panels
+from trajcheck.eval.report.figures import (
+    Panel,
+    RunFigure,
+    ScorePanel,
+    channel_unit,
+    flagged_spans,
+    render_panels,
+    render_run_figure,
+)
 from trajcheck.eval.report.metrics import (
     Interval,
     RankedSamples,
@@ -83,7 +96,9 @@ __all__ = [
     "RankedSamples",
     "Report",
     "ReportError",
+    "RunFigure",
     "RunTruth",
+    "ScorePanel",
     "Scores",
     "average_precision",
     "bootstrap_runs",
@@ -92,6 +107,7 @@ __all__ = [
     "evaluate",
     "event_recall",
     "flagged_figures",
+    "flagged_spans",
     "html_page",
     "in_intervals",
     "markdown_page",
@@ -103,8 +119,10 @@ __all__ = [
     "print_summary",
     "read_scores",
     "render_panels",
+    "render_run_figure",
     "report_from_paths",
     "roc_auc",
+    "run_figure",
     "run_table",
     "summarize",
     "summary_json",

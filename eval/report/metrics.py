@@ -3,8 +3,9 @@
 Everything here works on plain numpy arrays and knows nothing of files. Scores are "higher =
 more anomalous"; labels are booleans (True = anomalous). NaN scores are the caller's to drop.
 
-The AUCs take optional per-sample weights so that a bootstrap over runs (resampling runs with
-replacement) is a reweighting of the same sorted samples: one sort, then O(N) per replicate.
+The ROC and PR AUCs are scikit-learn's (`sklearn.metrics`), with NaN where they are undefined
+(one class absent). They take optional per-sample weights so that a bootstrap over runs
+(resampling runs with replacement) is a reweighting of the same samples (`RankedSamples`).
 """
 
 from __future__ import annotations
@@ -38,16 +39,7 @@ __all__ = [
 Interval = tuple[float, float]
 
 
-@dataclass(frozen=True)
-class _Ranked:
-    """Samples sorted by descending score, with the boundaries of tied groups."""
-
-    order: np.ndarray  # (N,) indices into the caller's arrays
-    labels: np.ndarray  # (N,) bool, in sorted order
-    group_end: np.ndarray  # (G,) exclusive end index of each tie group in sorted order
-
-
-def _rank(scores: np.ndarray, labels: np.ndarray) -> _Ranked:
+def _checked(scores: np.ndarray, labels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     scores = np.asarray(scores, dtype=np.float64)
     labels = np.asarray(labels, dtype=bool)
     if scores.shape != labels.shape or scores.ndim != 1:
@@ -56,69 +48,58 @@ def _rank(scores: np.ndarray, labels: np.ndarray) -> _Ranked:
         )
     if np.isnan(scores).any():
         raise ValueError("scores contain NaN; drop unscored samples before computing metrics")
-    order = np.argsort(-scores, kind="stable")
-    s = scores[order]
-    group_end = np.flatnonzero(np.r_[s[1:] != s[:-1], True]) + 1
-    return _Ranked(order=order, labels=labels[order], group_end=group_end)
+    return scores, labels
 
 
-def _weights(n: int, weights: np.ndarray | None, ranked: _Ranked) -> np.ndarray:
+def _weights(n: int, weights: np.ndarray | None) -> np.ndarray | None:
     if weights is None:
-        return np.ones(n)
+        return None
     w = np.asarray(weights, dtype=np.float64)
     if w.shape != (n,):
         raise ValueError(f"weights must have shape ({n},); got {w.shape}")
-    return w[ranked.order]
+    return w
 
 
-def _group_sums(ranked: _Ranked, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Weighted positives and negatives per tie group, groups in descending score order."""
-    pos = np.cumsum(np.where(ranked.labels, w, 0.0))[ranked.group_end - 1]
-    neg = np.cumsum(np.where(ranked.labels, 0.0, w))[ranked.group_end - 1]
-    return np.diff(pos, prepend=0.0), np.diff(neg, prepend=0.0)
+def _both_classes(labels: np.ndarray, w: np.ndarray | None) -> tuple[bool, bool]:
+    """(any weighted positive, any weighted negative)."""
+    if w is None:
+        return bool(labels.any()), bool((~labels).any())
+    return bool(w[labels].sum() > 0), bool(w[~labels].sum() > 0)
 
 
 def roc_auc(scores: np.ndarray, labels: np.ndarray, weights: np.ndarray | None = None) -> float:
-    """Area under the ROC curve; ties count one half (the Mann-Whitney statistic).
+    """Area under the ROC curve (`sklearn.metrics.roc_auc_score`); ties count one half (the
+    Mann-Whitney statistic).
 
     scores: (N,) higher = more anomalous; labels: (N,) bool; weights: (N,) >= 0 or None.
     Returns NaN when one class is absent (the AUC is undefined, not 0.5).
     """
-    ranked = _rank(scores, labels)
-    return _roc_auc_ranked(ranked, _weights(len(ranked.order), weights, ranked))
+    from sklearn.metrics import roc_auc_score
 
-
-def _roc_auc_ranked(ranked: _Ranked, w: np.ndarray) -> float:
-    pos, neg = _group_sums(ranked, w)
-    total_pos, total_neg = pos.sum(), neg.sum()
-    if total_pos <= 0 or total_neg <= 0:
+    scores, labels = _checked(scores, labels)
+    w = _weights(len(scores), weights)
+    pos, neg = _both_classes(labels, w)
+    if not (pos and neg):
         return float("nan")
-    # Descending order: a positive beats every negative in a later (lower-score) group.
-    neg_below = total_neg - np.cumsum(neg)
-    return float((pos * (neg_below + 0.5 * neg)).sum() / (total_pos * total_neg))
+    return float(roc_auc_score(labels, scores, sample_weight=w))
 
 
 def average_precision(
     scores: np.ndarray, labels: np.ndarray, weights: np.ndarray | None = None
 ) -> float:
-    """Area under the precision-recall curve as average precision (step-wise, no interpolation).
+    """Area under the precision-recall curve as average precision, step-wise, no interpolation
+    (`sklearn.metrics.average_precision_score`).
 
     AP = sum_k (R_k - R_{k-1}) P_k over the distinct score thresholds, the definition that
     does not overstate the area as trapezoidal interpolation does. NaN without positives.
     """
-    ranked = _rank(scores, labels)
-    return _average_precision_ranked(ranked, _weights(len(ranked.order), weights, ranked))
+    from sklearn.metrics import average_precision_score
 
-
-def _average_precision_ranked(ranked: _Ranked, w: np.ndarray) -> float:
-    pos, neg = _group_sums(ranked, w)
-    total_pos = pos.sum()
-    if total_pos <= 0:
+    scores, labels = _checked(scores, labels)
+    w = _weights(len(scores), weights)
+    if not _both_classes(labels, w)[0]:
         return float("nan")
-    tp = np.cumsum(pos)
-    flagged = tp + np.cumsum(neg)
-    precision = np.divide(tp, flagged, out=np.zeros_like(tp), where=flagged > 0)
-    return float((pos / total_pos * precision).sum())
+    return float(average_precision_score(labels, scores, sample_weight=w))
 
 
 def precision_recall_f1(predicted: np.ndarray, labels: np.ndarray) -> tuple[float, float, float]:
@@ -221,23 +202,31 @@ def bootstrap_runs(
 
 
 class RankedSamples:
-    """Samples ranked once, for many weighted ROC / PR AUCs (a bootstrap over runs).
+    """Samples for many weighted ROC / PR AUCs (a bootstrap over runs), checked once.
 
     scores: (N,) higher = more anomalous; labels: (N,) bool; run_index: (N,) int in [0, R).
+    The samples are kept sorted by score: scikit-learn's stable sort then meets sorted input,
+    and the samples of runs a replicate does not draw (weight 0) are left out.
     """
 
     def __init__(self, scores: np.ndarray, labels: np.ndarray, run_index: np.ndarray) -> None:
-        self._ranked = _rank(scores, labels)
-        self._run = np.asarray(run_index, dtype=np.int64)[self._ranked.order]
+        scores, labels = _checked(scores, labels)
+        order = np.argsort(scores, kind="stable")
+        self._scores, self._labels = scores[order], labels[order]
+        self._run = np.asarray(run_index, dtype=np.int64)[order]
+
+    def _drawn(self, run_counts: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        w = np.asarray(run_counts, dtype=float)[self._run]
+        keep = w > 0
+        return self._scores[keep], self._labels[keep], w[keep]
 
     def roc_auc(self, run_counts: np.ndarray) -> float:
         """ROC AUC with every sample weighted by its run's multiplicity run_counts (R,)."""
-        return _roc_auc_ranked(self._ranked, np.asarray(run_counts, dtype=float)[self._run])
+        return roc_auc(*self._drawn(run_counts))
 
     def average_precision(self, run_counts: np.ndarray) -> float:
         """Average precision with samples weighted by their run's multiplicity (R,)."""
-        w = np.asarray(run_counts, dtype=float)[self._run]
-        return _average_precision_ranked(self._ranked, w)
+        return average_precision(*self._drawn(run_counts))
 
 
 # --- Frame-level evaluation: SCORES tables + ground truth -> the report's metrics ------------

@@ -22,6 +22,7 @@ from typing import TYPE_CHECKING, Any
 from trajcheck.core.jsonio import to_json
 from trajcheck.eval.detect.labels import ANOMALOUS, NORMAL, UNKNOWN
 from trajcheck.eval.report.about import about_lines
+from trajcheck.eval.report.detector_figures import figure_name
 from trajcheck.eval.report.summary import METRIC_HEADERS, RUN_HEADERS, metric_table, run_table
 
 if TYPE_CHECKING:
@@ -29,6 +30,8 @@ if TYPE_CHECKING:
 
 __all__ = [
     "NOTES",
+    "figure_anchor",
+    "figure_page",
     "html_page",
     "markdown_code",
     "markdown_page",
@@ -145,21 +148,57 @@ def markdown_code(text: str) -> str:
     return f"{fence}{pad}{flat}{pad}{fence}"
 
 
-def markdown_table(headers: Sequence[str], rows: Sequence[Sequence[str]]) -> list[str]:
+def markdown_table(
+    headers: Sequence[str],
+    rows: Sequence[Sequence[str]],
+    links: Mapping[int, str] | None = None,
+    link_col: int = 1,
+) -> list[str]:
     """A Markdown (GitHub) table as lines: header, rule, one line per row; every cell is
-    literal text (`markdown_text`: a `|` or a newline in a cell stays in the cell)."""
+    literal text (`markdown_text`: a `|` or a newline in a cell stays in the cell). links: row
+    index -> URL; that row's cell in column `link_col` links to it."""
+    links = links or {}
+
+    def cell(k: int, i: int, c: str) -> str:
+        text = markdown_text(c)
+        if i == link_col and k in links:
+            return f"[{text}]({urllib.parse.quote(links[k], safe='/#')})"
+        return text
+
     return [
         "| " + " | ".join(markdown_text(h) for h in headers) + " |",
         "|" + "---|" * len(headers),
-        *("| " + " | ".join(markdown_text(c) for c in row) + " |" for row in rows),
+        *(
+            "| " + " | ".join(cell(k, i, c) for i, c in enumerate(row)) + " |"
+            for k, row in enumerate(rows)
+        ),
     ]
+
+
+def _figure_rows(
+    summary: Mapping[str, Any], figures: Sequence[tuple[str, str, bytes]]
+) -> dict[int, str]:
+    """Row index of the runs table -> the file name of that run's figure, where it has one."""
+    names = {name for name, _, _ in figures}
+    return {
+        k: figure_name(r["run_id"])
+        for k, r in enumerate(summary["runs"])
+        if figure_name(r["run_id"]) in names
+    }
+
+
+def figure_anchor(name: str) -> str:
+    """The HTML id of the figure of file name `name` (`figure_name`)."""
+    return "fig-" + name.removesuffix(".png")
 
 
 def markdown_page(summary: Mapping[str, Any], figures: Sequence[tuple[str, str, bytes]]) -> str:
     """report.md: intro, runs table, metrics table and notes, figures linked as figures/NAME."""
     intro = _intro(summary, markdown_code, markdown_text)
     lines = ["# trajcheck report", "", *intro, "", "## Runs", ""]
-    lines += markdown_table(RUN_HEADERS, run_table(summary))
+    linked = _figure_rows(summary, figures)
+    links = {k: f"figures/{name}" for k, name in linked.items()}
+    lines += markdown_table(RUN_HEADERS, run_table(summary), links)
     rows = metric_table(summary)
     lines += ["", "## Metrics", ""]
     if rows:
@@ -184,22 +223,50 @@ _CSS = (
 
 
 def _html_table(
-    headers: Sequence[str], rows: Sequence[Sequence[str]], verdict_col: int = -1
+    headers: Sequence[str],
+    rows: Sequence[Sequence[str]],
+    verdict_col: int = -1,
+    links: Mapping[int, str] | None = None,
+    link_col: int = 1,
 ) -> str:
-    """An HTML table; the cells of column `verdict_col` get their verdict as CSS class."""
+    """An HTML table; the cells of column `verdict_col` get their verdict as CSS class; links:
+    row index -> in-page anchor that row's cell in column `link_col` links to."""
+    links = links or {}
     head = "".join(f"<th>{html.escape(h)}</th>" for h in headers)
     body = []
-    for row in rows:
+    for k, row in enumerate(rows):
         cells = []
         for i, c in enumerate(row):
             cls = f' class="{html.escape(c)}"' if i == verdict_col else ""
-            cells.append(f"<td{cls}>{html.escape(str(c))}</td>")
+            text = html.escape(str(c))
+            if i == link_col and k in links:
+                text = f'<a href="#{html.escape(links[k])}">{text}</a>'
+            cells.append(f"<td{cls}>{text}</td>")
         body.append("<tr>" + "".join(cells) + "</tr>")
     return f"<table><thead><tr>{head}</tr></thead><tbody>{''.join(body)}</tbody></table>"
 
 
 def _html_code(text: str) -> str:
     return f"<code>{html.escape(text)}</code>"
+
+
+def _html_figure(name: str, caption: str, png: bytes) -> str:
+    """One figure, embedded as base64 PNG, with its anchor (`figure_anchor`) and caption."""
+    data = base64.b64encode(png).decode("ascii")
+    return (
+        f'<figure id="{html.escape(figure_anchor(name))}"><img alt="{html.escape(caption)}" '
+        f'src="data:image/png;base64,{data}"><figcaption>{html.escape(caption)}</figcaption>'
+        "</figure>"
+    )
+
+
+def figure_page(title: str, caption: str, png: bytes) -> str:
+    """A self-contained HTML page of one figure (`trajcheck plot --out FILE.html`)."""
+    return (
+        '<!DOCTYPE html><html lang="en"><head><meta charset="utf-8">'
+        f"<title>{html.escape(title)}</title><style>{_CSS}</style></head><body>"
+        f"<h1>{html.escape(title)}</h1>{_html_figure('run.png', caption, png)}</body></html>\n"
+    )
 
 
 def html_page(summary: Mapping[str, Any], figures: Sequence[tuple[str, str, bytes]]) -> str:
@@ -211,7 +278,12 @@ def html_page(summary: Mapping[str, Any], figures: Sequence[tuple[str, str, byte
         "<h1>trajcheck report</h1>",
         *(f"<p>{line}</p>" for line in _intro(summary, _html_code, html.escape)),
         "<h2>Runs</h2>",
-        _html_table(RUN_HEADERS, run_table(summary), verdict_col=2),
+        _html_table(
+            RUN_HEADERS,
+            run_table(summary),
+            verdict_col=2,
+            links={k: figure_anchor(n) for k, n in _figure_rows(summary, figures).items()},
+        ),
         "<h2>Metrics</h2>",
     ]
     rows = metric_table(summary)
@@ -221,12 +293,7 @@ def html_page(summary: Mapping[str, Any], figures: Sequence[tuple[str, str, byte
         parts.append("<p>No ground truth for these runs: metrics not computed.</p>")
     if figures:
         parts.append("<h2>Figures</h2>")
-        for _, caption, png in figures:
-            data = base64.b64encode(png).decode("ascii")
-            parts.append(
-                f'<figure><img alt="{html.escape(caption)}" src="data:image/png;base64,{data}">'
-                f"<figcaption>{html.escape(caption)}</figcaption></figure>"
-            )
+        parts += [_html_figure(name, caption, png) for name, caption, png in figures]
     parts.append(
         '<script type="application/json" id="summary">'
         + html.escape(to_json(summary))

@@ -34,6 +34,8 @@ __all__ = [
     "nominal_rates",
     "print_summary",
     "read_scores",
+    "read_with_inputs",
+    "recorded_path",
     "report_from_paths",
     "run_label",
     "run_names",
@@ -122,14 +124,7 @@ def report_from_paths(
     (default: the model SCORES records, if that file exists). date: the report's date (default
     today; tests pin it).
     """
-    scores = read_scores(scores_path)
-    base = Path(scores_path)
-    lake_path = _recorded(lake, scores.meta.get("lake"), base)
-    model_path = _recorded(model, scores.meta.get("model"), base)
-    if lake is not None and not Path(lake).is_dir():
-        raise ReportError(f"{lake}: no such lake folder")
-    if model is not None and not Path(model).is_file():
-        raise ReportError(f"{model}: no such model file")
+    scores, lake_path, model_path = read_with_inputs(scores_path, lake, model)
     truth: dict[str, RunTruth] = {}
     scenarios: dict[str, str] = {}
     if lake_path is not None:
@@ -191,7 +186,22 @@ def run_names(lake: str | Path | None) -> dict[str, str]:
     return {rid: name for rid, name in names.items() if name}
 
 
-def _recorded(given: str | Path | None, recorded: object, base: Path) -> Path | None:
+def read_with_inputs(
+    scores_path: str | Path, lake: str | Path | None, model: str | Path | None
+) -> tuple[Scores, Path | None, Path | None]:
+    """SCORES read, and the lake and model to use with it: those given (ReportError where they
+    do not exist), else those SCORES/meta.json records where they still exist, else None."""
+    scores = read_scores(scores_path)
+    base = Path(scores_path)
+    if lake is not None and not Path(lake).is_dir():
+        raise ReportError(f"{lake}: no such lake folder")
+    if model is not None and not Path(model).is_file():
+        raise ReportError(f"{model}: no such model file")
+    lake_path = recorded_path(lake, scores.meta.get("lake"), base)
+    return scores, lake_path, recorded_path(model, scores.meta.get("model"), base)
+
+
+def recorded_path(given: str | Path | None, recorded: object, base: Path) -> Path | None:
     """The path given, else the one SCORES recorded if it still exists (relative to SCORES's
     parent when it is relative and not found from here)."""
     if given is not None:

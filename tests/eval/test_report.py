@@ -269,10 +269,17 @@ def test_report_files_are_self_contained(
     images = re.findall(r'src="data:image/png;base64,([^"]+)"', page)
     assert len(images) == 4
     assert base64.b64decode(images[0])[:8] == b"\x89PNG\r\n\x1a\n"
-    # Nothing to fetch: no external scripts, styles or images.
-    assert not re.search(r'(src|href)="(?!data:)', page)
+    # Nothing to fetch: no external scripts, styles or images; links stay inside the page.
+    assert not re.search(r'(src|href)="(?!data:|#)', page)
+    # Each flagged run's table row links to its figure, and every link lands on a figure.
+    anchors = re.findall(r'<a href="#([^"]+)">([^<]+)</a>', page)
+    flagged = [r["run_id"] for r in report.summary["runs"] if r["verdict"] == "anomalous"]
+    assert sorted(name for _, name in anchors) == sorted(flagged)
+    assert len(flagged) == 4
+    ids = re.findall(r'<figure id="([^"]+)">', page)
+    assert sorted(a for a, _ in anchors) == sorted(ids)
     md = report.markdown.read_text()
-    assert "| mass_x3 | mass-0 | anomalous |" in md
+    assert "| mass_x3 | [mass-0](figures/mass-0.png) | anomalous |" in md
     for name in re.findall(r"\(figures/([^)]+)\)", md):
         assert (report.markdown.parent / "figures" / name).is_file()
     assert "Per-sample PR AUC" in md
@@ -365,6 +372,10 @@ def test_report_md_shows_text_from_files_as_text(
     summary = summarize(read_scores(scores_dir), truths, hostile, exclude=["train-0"], n_boot=20)
     md = markdown_page(summary, [("mass-0.png", f"Run mass-0 ({HOSTILE})", b"")])
     page = MarkdownIt("commonmark").enable(["table", "strikethrough"]).render(md)
+    # The one link is the flagged run's row to its figure; hostile text makes none.
+    own = '<a href="figures/mass-0.png">mass-0</a>'
+    assert page.count("<a ") == page.count(own) == 1
+    page = page.replace(own, "mass-0")
     for markup in ("<script", "<em>", "<strong>", "<a ", "<s>", "<i>", "<h1>#", "<h2>#"):
         assert markup not in page
     flat = HOSTILE.replace("\n", " ")
