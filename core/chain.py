@@ -1,13 +1,15 @@
-"""Centre of mass of any URDF robot for many samples at once: a structure-of-arrays chain in numpy.
+"""Centre of mass of any URDF robot for many samples at once: a structure-of-arrays chain.
 
-Every link's pose is kept as a (B, 3, 3) rotation and a (B, 3) origin for all B samples, and
-computed joint by joint from the root: a joint costs a few BLAS products on (3B, 3) arrays
-(a constant 3x3 matrix times every sample's rotation) and elementwise arithmetic, whatever
-B. Velocities are propagated with the poses (w_child = w_parent + a qd for a hinge; v_child =
-v_parent + w_parent x r (+ a qd for a slider)): exact time derivatives, like forward-mode
+The URDF's tree is compiled once into per-link arrays in tree order (parent index, joint kind,
+column of q, joint origin rotation and position, axis, mass weight, link CoM); one compiled
+numba loop then runs over the samples and, for each, down the links: a link's rotation and
+origin from its parent's and its joint's (Rodrigues' formula for a hinge), its angular
+velocity and origin velocity with them (w_child = w_parent + a qd for a hinge; v_child =
+v_parent + w_parent x r, + a qd for a slider): exact time derivatives, like forward-mode
 differentiation, not finite differences. The CoM is the mass-weighted mean of the chosen links'
-CoMs (docs/method.md §1). `trajcheck.core.kinematics.CenterOfMass` (pytorch-kinematics) computes
-the same quantities and is the oracle in tests; this chain is ~10x faster on the CPU.
+CoMs. `trajcheck.core.kinematics.CenterOfMass` (pytorch-kinematics) computes the same
+quantities and is the oracle in tests (to 1e-9 m); this chain is ~65x faster (benchmarks.md).
+The kernel is compiled on first use and cached (numba `cache=True`).
 
 Frames: the root link's frame (`root`), the stance foot's frame (`stance`: the lowest of the
 feet in the root frame, the root taken as level, as the paper computes it without a base

@@ -4,7 +4,7 @@ World frame when the source carries the base pose (odometry); otherwise the stan
 as the paper computes it without a base pose, for a profile that names its feet, or the root
 link's frame for one that does not (a fixed-base arm's root is its mount). Velocities are exact
 time derivatives along the measured joint velocities, not finite differences. Rows with a
-missing input give null outputs. The chain is `trajcheck.core.chain.ComChain` (numpy, CPU),
+missing input give null outputs. The chain is `trajcheck.core.chain.ComChain` (numba, CPU),
 checked in tests against pytorch-kinematics (`trajcheck.core.kinematics`).
 """
 
@@ -20,7 +20,7 @@ from trajcheck.ingest.channels import Piece
 from trajcheck.ingest.errors import ProfileError
 from trajcheck.ingest.profiles import RobotProfile
 
-#: Samples per batch: bounds the (B, links, 3, 3) intermediates (~9 MB for 30 links).
+#: Samples per batch: bounds the copies of q, qd and the base made for the chain.
 BATCH = 4096
 
 COM_FRAME_WORLD = "world"

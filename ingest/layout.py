@@ -5,6 +5,7 @@
     LAKE/_staging/<id>.<pid>.<random>/                one ingest's work in progress
     LAKE/_staging/run_id=<id>/                        a run's samples on their way to samples/
     LAKE/_locks/<id>.lock                             per-run commit lock (flock)
+    LAKE/robots/<name>.toml, <name>.urdf              robot profiles given at ingest (profiles)
 
 A run is in the lake when, and only when, its runs/ file exists. Under the run's lock the staged
 samples are renamed to `_staging/run_id=<id>` (no reader looks there), the runs/ file is renamed
@@ -30,6 +31,7 @@ SAMPLES = "samples"
 RUNS = "runs"
 STAGING = "_staging"
 LOCKS = "_locks"
+ROBOTS = "robots"
 PARTITION = "run_id"
 
 #: Columns of runs/ (one row per run), in order. Types are fixed so files concatenate.

@@ -38,9 +38,8 @@ from trajcheck.core.robot import v1_aliases
 from trajcheck.core.toml import check_keys, parse_toml, toml_value
 from trajcheck.core.urdf import JointLimits, UrdfModel, parse_urdf
 from trajcheck.ingest.errors import ProfileError
+from trajcheck.ingest.layout import ROBOTS
 
-#: The lake's folder of robot profiles (LAKE/robots/<name>.toml and <name>.urdf).
-ROBOTS = "robots"
 _NAME = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_.-]*")
 _KEYS = ("urdf", "name", "com_links", "feet", "aliases", "urdf_sha256")
 

@@ -16,7 +16,8 @@ from typer.testing import CliRunner
 from trajcheck.core.urdf import parse_urdf
 from trajcheck.eval.cli import app
 from trajcheck.ingest import Lake
-from trajcheck.ingest.profiles import ROBOTS, read_profile
+from trajcheck.ingest.layout import ROBOTS
+from trajcheck.ingest.profiles import read_profile
 
 runner = CliRunner()
 DATA = Path(pybullet_data.getDataPath())
