@@ -9,6 +9,7 @@ from trajcheck.model.errors import (
     ModelVersionError,
     NotFittedError,
     RegistrationError,
+    RegistrationWarning,
 )
 from trajcheck.model.registration import RunsFit, fit_registered, fit_runs
 from trajcheck.model.spline import SmoothingSpline, rho_for_bandwidth
@@ -20,6 +21,7 @@ __all__ = [
     "ModelVersionError",
     "NotFittedError",
     "RegistrationError",
+    "RegistrationWarning",
     "RunsFit",
     "SmoothingSpline",
     "fit_registered",

@@ -121,6 +121,80 @@ def _cell_index(t: torch.Tensor, cells: int) -> tuple[torch.Tensor, int, torch.T
     return (torch.cumsum(used, 0) - 1)[raw], K, width
 
 
+@dataclass(frozen=True)
+class CellMoments:
+    """Additive sums of samples over cells (`cell_moments`): the sums of two sample sets on the
+    same cells are the sums of their union, so a leave-one-run-out reduction is a sum over the
+    other runs' moments.
+
+    centre: (K,) s, each cell's reference time; width: the cells' width, s. Row sums (K,) over
+    samples of the row weight v: V = sum v, Vt = sum v dt, Vtt = sum v dt^2 (dt = t - centre).
+    Channel sums (K, C): W = sum w, St = sum w dt, Stt = sum w dt^2, Sy = sum w y,
+    Sty = sum w dt y, Syy = sum w y^2 (y centred by `mean_y` (C,)); n_raw (C,) samples.
+    """
+
+    centre: torch.Tensor
+    width: float
+    V: torch.Tensor
+    Vt: torch.Tensor
+    Vtt: torch.Tensor
+    W: torch.Tensor
+    St: torch.Tensor
+    Stt: torch.Tensor
+    Sy: torch.Tensor
+    Sty: torch.Tensor
+    Syy: torch.Tensor
+    n_raw: torch.Tensor
+    mean_y: torch.Tensor
+
+    _SUMS = ("V", "Vt", "Vtt", "W", "St", "Stt", "Sy", "Sty", "Syy", "n_raw")
+
+
+def sum_moments(parts: list[CellMoments]) -> CellMoments:
+    """The moments of the union of sample sets binned on the same cells (same centre, width
+    and mean_y)."""
+    first = parts[0]
+    sums = {k: torch.stack([getattr(p, k) for p in parts]).sum(0) for k in CellMoments._SUMS}
+    return CellMoments(centre=first.centre, width=first.width, mean_y=first.mean_y, **sums)
+
+
+def cell_moments(
+    t: torch.Tensor,
+    Y: torch.Tensor,
+    w: torch.Tensor,
+    index: torch.Tensor,
+    centre: torch.Tensor,
+    width: float,
+    mean_y: torch.Tensor,
+    scatter: bool = True,
+) -> CellMoments:
+    """Sums of samples t (N,) s, Y (N, C) (0 where w is 0), w (N, C) or (N, 1), over the cells
+    index (N,) (long, into centre (K,)); values centred by mean_y (C,). scatter: also Syy."""
+    K = centre.shape[0]
+    row_w = w.amax(1)
+    dt = t - centre[index]
+    dtc = dt[:, None]
+    Yc = Y - mean_y
+    unit = w.shape[1] == 1 and bool((w == 1).all())
+    wY = Yc if unit else w * Yc  # (N, C) passes are the cost here: keep them few
+    C = Y.shape[1]
+    return CellMoments(
+        centre=centre,
+        width=float(width),
+        V=_sums(index, K, row_w),
+        Vt=_sums(index, K, row_w * dt),
+        Vtt=_sums(index, K, row_w * dt * dt),
+        W=_sums(index, K, w).expand(K, C),
+        St=_sums(index, K, w * dtc).expand(K, C),
+        Stt=_sums(index, K, w * dtc * dtc).expand(K, C),
+        Sy=_sums(index, K, wY),
+        Sty=_sums(index, K, wY * dtc),
+        Syy=_sums(index, K, wY * Yc) if scatter else torch.zeros_like(Yc[:1]).expand(K, C),
+        n_raw=(w > 0).sum(0).to(t.dtype).expand(C),
+        mean_y=mean_y,
+    )
+
+
 def _two_point_cells(
     t: torch.Tensor,
     Y: torch.Tensor,
@@ -129,6 +203,20 @@ def _two_point_cells(
     cells: int,
     scatter: bool,
 ) -> Binned:
+    """Cells of [min t, max t] reduced to two pseudo-samples each (`two_point_knots`)."""
+    index, K, width = _cell_index(t, cells)
+    mid = _sums(index, K, row_w * t) / _sums(index, K, row_w)  # cell mean times: dt stays small
+    if scatter:
+        # Centred values: the scatter sums below cancel less.
+        mean_y = (Y if w.shape[1] == 1 and bool((w == 1).all()) else w * Y).sum(0)
+        mean_y = mean_y / torch.clamp(w.sum(0), min=1e-300)
+    else:
+        mean_y = torch.zeros(Y.shape[1], dtype=Y.dtype, device=Y.device)
+    moments = cell_moments(t, Y, w, index, mid, float(width), mean_y, scatter)
+    return two_point_knots(moments, scatter)
+
+
+def two_point_knots(m: CellMoments, scatter: bool = False) -> Binned:
     """Cells reduced to two pseudo-samples each that keep the cell's moments.
 
     A cell with summed weight W, weighted mean time m, time spread D (standard deviation,
@@ -138,43 +226,34 @@ def _two_point_cells(
     the binned objective differs from the raw one only by a constant; for the spline (cubic
     within the cell) the fit's error is second order in the cell width (measured), where
     putting all samples at one time moves noisy samples in time (first order). Cells with one
-    distinct time keep one sample. A channel with its own
+    distinct time keep one sample; empty cells none. A channel with its own
     missing samples keeps its sums of w, w y and w t y about the shared times, but not its own
     mean time: a first-order error of slope times that shift, as with one knot per cell.
+    scatter: rss_within from Syy (GCV needs it; 0 otherwise).
     """
-    C = Y.shape[1]
-    index, K, width = _cell_index(t, cells)
-    Wrow = _sums(index, K, row_w)
-    mid = _sums(index, K, row_w * t) / Wrow
-    dt = t - mid[index]
-    spread_t = torch.sqrt(torch.clamp(_sums(index, K, row_w * dt * dt) / Wrow, min=0.0))
-    dtc = dt[:, None]
-    unit = w.shape[1] == 1 and bool((w == 1).all())
-    if scatter:
-        # Centred values: the scatter sums below cancel less.
-        mean_y = (Y if unit else w * Y).sum(0) / torch.clamp(w.sum(0), min=1e-300)
-        Yc = Y - mean_y
-    else:
-        mean_y = torch.zeros(C, dtype=Y.dtype, device=Y.device)
-        Yc = Y
-    wY = Yc if unit else w * Yc  # (N, C) passes are the cost here: keep them few
-    Wk = _sums(index, K, w)
+    used = m.V > 0
+    if not bool(used.all()):
+        keep = {k: getattr(m, k)[used] for k in CellMoments._SUMS if k != "n_raw"}
+        m = CellMoments(
+            centre=m.centre[used], width=m.width, n_raw=m.n_raw, mean_y=m.mean_y, **keep
+        )
+    C, width = m.W.shape[1], m.width
+    Vr = m.V
+    shift = m.Vt / Vr
+    mid = m.centre + shift
+    spread_t = torch.sqrt(torch.clamp(m.Vtt / Vr - shift * shift, min=0.0))
+    Wk = m.W
     Wc = torch.clamp(Wk, min=1e-300)
-    St = _sums(index, K, w * dtc)
-    Stt = _sums(index, K, w * dtc * dtc)
-    Sy = _sums(index, K, wY)
-    Sty = _sums(index, K, wY * dtc)
-    ybar = Sy / Wc
-    var_t = Stt - St * St / Wc
-    cov = Sty - St * Sy / Wc  # sum w (t - t_c)(y - ybar), t_c the channel's own mean time
+    ybar = m.Sy / Wc
+    var_t = m.Stt - m.St * m.St / Wc
+    cov = m.Sty - m.St * m.Sy / Wc  # sum w (t - t_c)(y - ybar), t_c the channel's own mean time
     has_slope = var_t > 1e-12 * torch.clamp(width * width * Wk, min=1e-300)
     slope = torch.where(has_slope, cov / torch.clamp(var_t, min=1e-300), 0.0)
     if scatter:
-        Syy = _sums(index, K, wY * Yc)
-        line = Syy - Wk * ybar * ybar - torch.where(has_slope, cov * slope, 0.0)
+        line = m.Syy - Wk * ybar * ybar - torch.where(has_slope, cov * slope, 0.0)
         rss_within = torch.clamp(line, min=0.0).sum(0).expand(C).contiguous()
     else:
-        rss_within = torch.zeros(C, dtype=Y.dtype, device=Y.device)
+        rss_within = torch.zeros(C, dtype=Wk.dtype, device=Wk.device)
     two = spread_t > 1e-9 * width
     D = torch.where(two, spread_t, 1.0)[:, None]
     # Values v -+ q keep the channel's sum w t y: q = cov / (W D), which is b D where the
@@ -188,12 +267,11 @@ def _two_point_cells(
     M = knots.shape[0]
     Wm = _sums(where, M, weights)
     Ym = _sums(where, M, weights * values) / torch.clamp(Wm, min=1e-300)
-    Ym = torch.where(Wm > 0, Ym + mean_y[None, :], 0.0)
-    n_raw = (w > 0).sum(0).to(t.dtype).expand(C)
+    Ym = torch.where(Wm > 0, Ym + m.mean_y[None, :], 0.0)
     return Binned(
         knots=knots,
         W=Wm.expand(M, C).contiguous(),
         Y=Ym,
-        n_raw=n_raw,
+        n_raw=m.n_raw,
         rss_within=rss_within,
     )

@@ -25,3 +25,7 @@ class ModelVersionError(ModelFileError):
 
 class RegistrationError(ModelError, ValueError):
     """A run cannot be registered against the model (no overlap, too few samples)."""
+
+
+class RegistrationWarning(UserWarning):
+    """Registration stopped before its rounds converged to the stated tolerance."""

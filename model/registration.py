@@ -2,17 +2,23 @@
 
 The paper pools runs on raw time; runs that are shifted against each other then smear the
 model. trajcheck registers them (docs/method.md §4): each run r gets a model time
-`s = scales_[r] * t + offsets_[r]`, estimated against the current model by a coarse grid search
-over +-max_offset_s and Gauss-Newton on the standardised residual, then the model is re-fitted
-on the registered samples, a few times over.
+`s = scales_[r] * t + offsets_[r]`. The reference is the longest run: every other run's offset
+starts from a coarse grid search over +-max_offset_s against a model of the reference alone;
+then, round after round, each run is refined by Gauss-Newton on the standardised residual
+against a model fitted without it (the other runs' binned moments, `binning.cell_moments`, so
+a run never pulls the model towards itself), until no offset moves by more than `tol_s`; a
+registration that does not get there within `n_iter` rounds says so (`converged_`, a
+`RegistrationWarning`). Offsets stay within +-max_offset_s of the reference.
 
 Gauge: offsets (and scales) are only defined up to a common shift (and stretch) of the model
-axis. trajcheck fixes it to the first run: `offsets_[0] = 0`, `scales_[0] = 1`, so the model
-axis is run 0's own clock and rho refers to it.
+axis. trajcheck fixes it to the reference run: `offsets_[reference_] = 0`,
+`scales_[reference_] = 1`, so the model axis is that run's own clock and rho refers to it.
 """
 
 from __future__ import annotations
 
+import math
+import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -20,8 +26,8 @@ from typing import Any
 import numpy as np
 import torch
 
-from trajcheck.model.binning import bin_samples
-from trajcheck.model.errors import RegistrationError
+from trajcheck.model.binning import bin_samples, cell_moments, sum_moments, two_point_knots
+from trajcheck.model.errors import RegistrationError, RegistrationWarning
 from trajcheck.model.spline import SmoothingSpline
 from trajcheck.model.threads import compute_threads
 from trajcheck.model.validation import check_runs, check_samples, resolve_device
@@ -40,6 +46,12 @@ _REFERENCE_CELLS = 400
 _REGISTRATION_CHANNELS = 12
 #: A candidate shift must keep at least this fraction of the run's points on the model.
 _MIN_OVERLAP = 0.5
+#: The rounds' leave-one-run-out models: cells of this width (s), at most this many.
+_ROUND_CELL_S = 0.004
+_ROUND_MAX_CELLS = 5000
+#: Default tolerance of the rounds: the largest change of a run's model time between two
+#: rounds, s (a hundredth of a 1 kHz sample period).
+TOL_S = 1e-5
 
 
 @dataclass
@@ -55,7 +67,11 @@ class RunsFit:
 
     spline: the model on the model time axis. offsets_, scales_: (R,), model time
     `s = scales_[r] * t + offsets_[r]`. channel_scale_: (C,) standard deviation used to
-    standardise channels in the registration cost. history_: offsets after each round.
+    standardise channels in the registration cost. history_: offsets after the coarse search
+    and after each round. reference_: the reference run (the longest; the gauge).
+    converged_: the last round moved no run's model time by more than tol_s; rounds_: rounds
+    run; change_s_: the largest change of a run's model time in the last round, s (0 without
+    rounds). clamped_: (R,) bool, offsets held at +-max_offset_s.
     """
 
     spline: SmoothingSpline
@@ -65,6 +81,24 @@ class RunsFit:
     max_offset_s: float
     time_scale: bool
     history_: list[np.ndarray] = field(default_factory=list)
+    reference_: int = 0
+    converged_: bool = True
+    rounds_: int = 0
+    change_s_: float = 0.0
+    tol_s: float = TOL_S
+    clamped_: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=bool))
+
+    def report(self) -> dict[str, Any]:
+        """The registration in plain JSON types (for fit reports and model files)."""
+        return {
+            "reference": int(self.reference_),
+            "converged": bool(self.converged_),
+            "rounds": int(self.rounds_),
+            "change_s": float(self.change_s_),
+            "tol_s": float(self.tol_s),
+            "max_offset_s": float(self.max_offset_s),
+            "clamped": [int(r) for r in np.nonzero(self.clamped_)[0]],
+        }
 
     def model_time(self, run: int, t: Any) -> np.ndarray:
         """Model time of run `run`'s own times t (N,) s -> (N,) s."""
@@ -247,6 +281,25 @@ def fit_registered(
     return _pooled_fit(data, offsets, scales.reshape(-1), params)
 
 
+@dataclass
+class _Registration:
+    offsets: np.ndarray
+    scales: np.ndarray
+    history: list[np.ndarray]
+    reference: int
+    converged: bool
+    rounds: int
+    change_s: float
+    clamped: np.ndarray
+
+
+def reference_run(runs: Sequence[Any]) -> int:
+    """The longest run (time span; the first of equals): registration's reference and gauge.
+    runs: objects with a `t` (N,) tensor of seconds."""
+    spans = [float(r.t.max() - r.t.min()) for r in runs]
+    return int(np.argmax(spans))
+
+
 def _register_all(
     data: list[_Run],
     channel_scale: torch.Tensor,
@@ -254,23 +307,25 @@ def _register_all(
     max_offset_s: float,
     time_scale: bool,
     n_iter: int,
-) -> tuple[np.ndarray, np.ndarray, list[np.ndarray]]:
-    """Offsets and scales of every run (gauge: run 0), and the offsets after each round.
+    tol_s: float,
+) -> _Registration:
+    """Offsets and scales of every run (gauge: the reference run, `reference_run`).
 
-    The rounds work on standardised channels with one shared rho (chosen by GCV on run 0 on
-    coarse cells), so every re-fit is one Cholesky factorisation; only the caller's final fit
-    pays for per-channel rho.
+    The rounds work on standardised channels with one shared rho (chosen by GCV on the
+    reference on coarse cells) and binned leave-one-run-out models (`_round_models`); only the
+    caller's final fit pays for per-channel rho and the exact path.
     """
     R = len(data)
+    ref = reference_run(data)
     offsets, scales = np.zeros(R), np.ones(R)
     unit = torch.ones_like(channel_scale)
-    first = data[0]
+    first = data[ref]
     cells = max(min(_REFERENCE_CELLS, int(torch.unique(first.t).numel()) - 1), params["order"] + 1)
-    usable = _fittable(first, cells, params["order"])
+    usable = _fittable(first, cells, params["order"], ref)
     if not bool(usable.all()):
-        # Channels run 0 lacks (or barely has) cannot shape its reference: register on the rest.
+        # Channels the reference lacks (or barely has) cannot shape it: register on the rest.
         data = [_Run(t=r.t, Y=r.Y[:, usable], w=r.w[:, usable]) for r in data]
-        first, channel_scale, unit = data[0], channel_scale[usable], unit[usable]
+        first, channel_scale, unit = data[ref], channel_scale[usable], unit[usable]
     Z0 = torch.where(first.w > 0, first.Y, torch.nan) / channel_scale
     coarse_params = {**params, "rho": "auto", "knots": cells}
     reference = SmoothingSpline(**coarse_params).fit(first.t, Z0)
@@ -282,37 +337,114 @@ def _register_all(
         data = [_Run(t=r.t, Y=r.Y[:, sel], w=r.w[:, sel]) for r in data]
         channel_scale, unit, Z0 = channel_scale[sel], unit[sel], Z0[:, sel]
         reference = SmoothingSpline(**coarse_params).fit(first.t, Z0)
-    for r in range(1, R):
-        offsets[r] = _coarse_offset(
-            reference, _scaled(data[r], channel_scale), unit, max_offset_s, f"runs[{r}]"
-        )
+    scaled = [_scaled(r, channel_scale) for r in data]
+    for r in range(R):
+        if r != ref:
+            offsets[r] = _coarse_offset(reference, scaled[r], unit, max_offset_s, f"runs[{r}]")
     history = [offsets.copy()]
-    round_params = {**params, "rho": shared_rho}
-    for _ in range(n_iter):
-        model = _pooled_fit(data, offsets, scales, round_params, channel_scale)
-        previous = offsets.copy()
+    round_params = {**params, "rho": shared_rho, "knots": None, "rho_floor": None}
+    half_span = 0.5 * float(first.t.max() - first.t.min())
+    counts = np.array([float(r.t.shape[0]) for r in data])
+    change, rounds, clamped = math.inf, 0, np.zeros(R, dtype=bool)
+    while rounds < n_iter:
+        rounds += 1
+        # A run held at the clamp is not registered: it shapes no other run's model.
+        models = _round_models(scaled, offsets, scales, round_params, ~clamped)
+        previous, previous_scales = offsets.copy(), scales.copy()
+        step = np.zeros((2, R))
         for r in range(R):
-            offsets[r], scales[r] = _refine(
-                model, _scaled(data[r], channel_scale), unit, offsets[r], scales[r], time_scale
-            )
-        # Gauge: model time = run 0's clock.
-        offsets = (offsets - offsets[0]) / scales[0]
-        scales = scales / scales[0]
+            # Gauge: model time = the reference run's clock, so it is held (refining it as
+            # well and re-gauging makes two runs swap their error every round).
+            if r != ref:
+                o, k = _refine(models[r], scaled[r], unit, offsets[r], scales[r], time_scale)
+                step[:, r] = o - offsets[r], k - scales[r]
+        step = _joint_step(step, counts * ~clamped, ref)
+        offsets, scales = offsets + step[0], scales + step[1]
+        clamped = np.abs(offsets) > max_offset_s
+        offsets = np.clip(offsets, -max_offset_s, max_offset_s)
         history.append(offsets.copy())
-        if np.max(np.abs(offsets - previous)) < 1e-6:
+        change = float(
+            np.max(np.abs(offsets - previous) + half_span * np.abs(scales - previous_scales))
+        )
+        if change <= tol_s:
             break
-    return offsets, scales, history
+    converged = change <= tol_s if n_iter > 0 else False
+    if not converged:
+        warnings.warn(
+            RegistrationWarning(
+                f"registration did not converge: after {rounds} round(s) a run's model time "
+                f"still moved by {change:.2e} s (tolerance {tol_s:.1e} s); raise n_iter or "
+                "tol_s, or check runs whose offsets keep moving"
+            ),
+            stacklevel=4,
+        )
+    return _Registration(
+        offsets, scales, history, ref, bool(converged), rounds, float(change), clamped
+    )
 
 
-def _fittable(run: _Run, cells: int, order: int) -> torch.Tensor:
+def _joint_step(step: np.ndarray, counts: np.ndarray, ref: int) -> np.ndarray:
+    """The rounds' joint correction from each run's own (2, R) step against its model.
+
+    Run r's model without it is the others' samples, so it sits at their count-weighted mean
+    error: r's own step only removes its error relative to that mean (c = -(I - A) e with
+    A[r, j] = n_j / sum_{k != r} n_k), and alone would shrink the errors by (R - 2) / (R - 1)
+    a round. Solving for e (the reference's error is 0 by the gauge) gives every run its whole
+    correction at once; what is left is the model's non-linearity.
+    """
+    R = counts.shape[0]
+    free = np.array([r for r in range(R) if r != ref])
+    if free.shape[0] == 0:
+        return step
+    A = np.tile(counts, (R, 1))
+    np.fill_diagonal(A, 0.0)
+    A /= A.sum(1, keepdims=True)
+    system = np.eye(free.shape[0]) - A[np.ix_(free, free)]
+    out = np.zeros_like(step)
+    out[:, free] = np.linalg.solve(system, step[:, free].T).T
+    return out
+
+
+def _round_models(
+    runs: list[_Run], offsets: np.ndarray, scales: np.ndarray, params: dict, active: np.ndarray
+) -> list[SmoothingSpline]:
+    """Per run r, the model of every other active run (active (R,) bool) at the current
+    registration (docs/method.md §4).
+
+    Each run is reduced once to moments on common cells of the model axis (`_ROUND_CELL_S`);
+    the model without r fits the two-point reduction of the other runs' summed moments, so a
+    round costs one pass over the samples and R fits on a few thousand knots.
+    """
+    times = [float(k) * r.t + float(o) for r, o, k in zip(runs, offsets, scales, strict=True)]
+    lo = min(float(s.min()) for s in times)
+    hi = max(float(s.max()) for s in times)
+    K = int(min(_ROUND_MAX_CELLS, max(params["order"] + 2, math.ceil((hi - lo) / _ROUND_CELL_S))))
+    width = max((hi - lo) / K, 1e-12)
+    dev = runs[0].t.device
+    centre = lo + width * (torch.arange(K, dtype=torch.float64, device=dev) + 0.5)
+    zero = torch.zeros(runs[0].Y.shape[1], dtype=torch.float64, device=dev)
+    parts = []
+    for run, s in zip(runs, times, strict=True):
+        index = ((s - lo) / width).floor().long().clamp(0, K - 1)
+        Y = torch.where(run.w > 0, run.Y, 0.0)
+        parts.append(cell_moments(s, Y, run.w, index, centre, width, zero, scatter=False))
+    models = []
+    for r in range(len(runs)):
+        chosen = [p for j, p in enumerate(parts) if j != r and active[j]]
+        others = two_point_knots(sum_moments(chosen))
+        models.append(SmoothingSpline(**params).fit(others.knots, others.Y, others.W))
+    return models
+
+
+def _fittable(run: _Run, cells: int, order: int, index: int) -> torch.Tensor:
     """(C,) bool: channels with samples in more than `order` of the run's binned knots (what a
     fit on `cells` cells needs). RegistrationError where there is none."""
     binned = bin_samples(run.t, run.Y, run.w, cells, scatter=False)
     usable = (binned.W > 0).sum(0) > order
     if not bool(usable.any()):
         raise RegistrationError(
-            f"runs[0] has no channel with samples at more than {order} distinct times; it cannot "
-            "be the reference of the registration"
+            f"runs[{index}], the longest run, has no channel with samples at more than {order} "
+            "distinct times; it cannot be the reference of the registration"
         )
     return usable
 
@@ -342,7 +474,8 @@ def fit_runs(
     register: bool = True,
     max_offset_s: float = 0.5,
     time_scale: bool = False,
-    n_iter: int = 4,
+    n_iter: int = 8,
+    tol_s: float = TOL_S,
     device: str | torch.device | None = None,
     method: str = "statespace",
     rho_floor: float | Any | None = None,
@@ -350,40 +483,49 @@ def fit_runs(
     """Fit one model to several runs, registering them in time.
 
     runs: sequence of (t (N_r,) s, Y (N_r, C)), NaN in Y = missing for that channel; each run
-    has its own start, end and rate. order, rho, knots, device, method: as `SmoothingSpline`
-    (rho refers to the model axis = run 0's clock); rho_floor: as `SmoothingSpline`, for the
-    final fit. register: estimate per-run offsets (else all 0).
-    max_offset_s: coarse search range of each run's offset against run 0, s. time_scale: also
-    estimate a per-run time scale (Gauss-Newton only). n_iter: re-fit / re-register rounds.
+    has its own start, end and rate. order, rho, knots, device, method: as `SmoothingSpline`,
+    for the final fit (rho refers to the model axis = the reference run's clock); rho_floor:
+    as `SmoothingSpline`, for the final fit. register: estimate per-run offsets (else all 0).
+    max_offset_s: largest offset of a run against the reference (the longest run), s: the
+    coarse search range and the clamp. time_scale: also estimate a per-run time scale
+    (Gauss-Newton only). n_iter: most refine rounds; tol_s: they stop once no run's model
+    time moves by more than this (s); otherwise a RegistrationWarning, and `converged_` False.
 
-    The rounds use standardised channels, one shared rho (GCV on run 0) and, beyond 12
-    channels, the 12 that run 0's fit explains best; only the final fit uses the caller's rho
-    and every channel. Raises RegistrationError for a run with under 4 samples or one that
-    cannot overlap the model by half its samples within +-max_offset_s.
+    The rounds use standardised channels, one shared rho (GCV on the reference), beyond 12
+    channels the 12 that the reference's fit explains best, and leave-one-run-out models on
+    ~4 ms cells; only the final fit uses the caller's rho, knots and every channel. Raises
+    RegistrationError for a run with under 4 samples or one that cannot overlap the model by
+    half its samples within +-max_offset_s.
     """
     n_channels = check_runs(runs)
     dev = resolve_device(device)
     data = [_as_run(t, Y, dev, f"runs[{r}]") for r, (t, Y) in enumerate(runs)]
     params = {"order": order, "rho": rho, "knots": knots, "device": dev, "method": method}
     R = len(data)
-    offsets, scales = np.zeros(R), np.ones(R)
     stacked = torch.cat([torch.where(r.w > 0, r.Y, torch.nan) for r in data])
     channel_scale = torch.nan_to_num(
         torch.sqrt(torch.nanmean((stacked - torch.nanmean(stacked, 0)) ** 2, 0)), nan=1.0
     )
+    del stacked
     channel_scale = torch.where(channel_scale > 0, channel_scale, 1.0).reshape(n_channels)
-    history: list[np.ndarray] = []
+    reg = _Registration(
+        np.zeros(R), np.ones(R), [], reference_run(data), True, 0, 0.0, np.zeros(R, dtype=bool)
+    )
     if register and R > 1:
-        offsets, scales, history = _register_all(
-            data, channel_scale, params, max_offset_s, time_scale, n_iter
-        )
-    spline = _pooled_fit(data, offsets, scales, {**params, "rho_floor": rho_floor})
+        reg = _register_all(data, channel_scale, params, max_offset_s, time_scale, n_iter, tol_s)
+    spline = _pooled_fit(data, reg.offsets, reg.scales, {**params, "rho_floor": rho_floor})
     return RunsFit(
         spline=spline,
-        offsets_=offsets,
-        scales_=scales,
+        offsets_=reg.offsets,
+        scales_=reg.scales,
         channel_scale_=channel_scale.cpu().numpy(),
         max_offset_s=float(max_offset_s),
         time_scale=bool(time_scale),
-        history_=history,
+        history_=reg.history,
+        reference_=reg.reference,
+        converged_=reg.converged,
+        rounds_=reg.rounds,
+        change_s_=reg.change_s,
+        tol_s=float(tol_s),
+        clamped_=reg.clamped,
     )

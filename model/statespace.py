@@ -36,8 +36,8 @@ _RHO_STEP = 0.01
 _GCV_BELOW, _GCV_ABOVE = 16.0, 1.0
 _GCV_COARSE_STEP = 2.0
 _GCV_REFINE = (5, 5)
-#: The last (exact) grid moves at most this many times to hold the minimum inside it.
-_GCV_MOVES = 6
+#: The last (exact) stage moves at most this many finest steps to a local minimum.
+_GCV_MOVES = 30
 #: GCV on more knots than this runs its first two grids on a binned copy (`_PROXY_CELLS`
 #: cells of the knots, §2.7), whose minimum is close; the last grid and the choice are exact.
 _PROXY_KNOTS = 16_000
@@ -314,11 +314,11 @@ def _scores(
         chosen = rows[part]
         gains = _gains(prob, np.full(chosen.shape[0], u), 10.0 ** exps[chosen])
         acc = _leverage(gains, prob)
-        for g, p in enumerate(chosen):  # one gain set a pass: its loops run vectorised
-            c = np.nonzero(need[p])[0]
-            local = np.full(c.shape[0], g)
-            rss = _smooth(prob, gains, channels[c], local, None)
-            out[p, c] = _gcv_score(prob, gains, local, rss, channels[c], stats, acc)
+        # One data pass for every (rho, channel) pair of the batch: a pass per rho would walk
+        # the M knots once for a handful of channels each (per-knot overhead dominating).
+        p_of, c = np.nonzero(need[chosen])
+        rss = _smooth(prob, gains, channels[c], p_of, None)
+        out[chosen[p_of], c] = _gcv_score(prob, gains, p_of, rss, channels[c], stats, acc)
     return out
 
 
@@ -332,12 +332,13 @@ def _search(
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """GCV minimum over log10 rho in bounds (lo, hi) for channels (Cs,) of weight group u.
 
-    Three nested grids on one lattice: steps of about 2, 2/5 and 2/25 decades, each within one
-    step of the previous grid around every channel's best point (points are shared between
-    channels, so one gain pass serves all that need it); then the vertex of the parabola
-    through the best point and its neighbours. proxy: (problem, stats) of the same channels
-    binned (weight group 0, channels 0..Cs-1), on which the first two grids run; the last
-    grid, which moves until the minimum is inside it, and the choice are always exact.
+    Two nested grids on one lattice: steps of about 2 and 2/5 decades, the second within one
+    step of the first around every channel's best point (points are shared between channels,
+    so one gain pass serves all that need it); then an exact descent on the finest lattice
+    (2/25 decades: the best point and its two neighbours, moving until the point is the least
+    of the three); then the vertex of the parabola through it and its neighbours. proxy:
+    (problem, stats) of the same channels binned (weight group 0, channels 0..Cs-1), on which
+    the two grids run; the descent and the choice are always exact.
     Returns (vertex exponent, best grid exponent, its score, at_edge), each (Cs,); at_edge
     where the coarse minimum is the first or last point of the range.
     """
@@ -362,14 +363,17 @@ def _search(
     exact = score if proxy is None else np.full(score.shape, np.inf)
     centre, top = best, lattice.shape[0] - 1
     for _ in range(_GCV_MOVES):
-        need = (np.abs(index - centre[None, :]) <= _GCV_REFINE[1]) & ~np.isfinite(exact)
+        # Exact descent on the finest lattice: the point and its two neighbours, moving one
+        # step at a time until the point is the least of the three (3-4 exact passes per
+        # channel where the coarser grids were close, instead of a whole window).
+        need = (np.abs(index - centre[None, :]) <= 1) & ~np.isfinite(exact)
         if not need.any():
             break
         found = _scores(prob, u, lattice, need, channels, stats)
         exact = np.where(need, found, exact)
-        best = np.argmin(exact, axis=0)
-        moved = (np.abs(best - centre) == _GCV_REFINE[1]) & (best > 0) & (best < top)
-        centre = np.where(moved, best, centre)
+        window = np.where(np.abs(index - centre[None, :]) <= 1, exact, np.inf)
+        best = np.argmin(window, axis=0)
+        centre = np.where((best > 0) & (best < top), best, centre)
     return (*_vertex(lattice, exact, best), at_edge)
 
 

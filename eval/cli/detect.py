@@ -107,7 +107,14 @@ def fit_summary(det: Detector, out: Path) -> str:
         f"({len(det.groups_)} groups); run thresholds {det.thresholds_[0]:.4g} (window), "
         f"{det.thresholds_[1]:.4g} (whole run); wrote {out}"
     )
-    return first + "\n" + run_rule_summary(det.calibration_)
+    lines = [first, run_rule_summary(det.calibration_)]
+    reg = (getattr(det, "fitted_on_", None) or {}).get("registration")
+    if reg and not reg.get("converged", True):
+        lines.append(
+            f"warning: the registration did not converge (a run's model time still moved "
+            f"{reg['change_s']:.2g} s after {reg['rounds']} rounds; tolerance {reg['tol_s']:.2g} s)"
+        )
+    return "\n".join(lines)
 
 
 def run_rule_summary(cal: RunCalibration) -> str:

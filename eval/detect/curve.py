@@ -93,8 +93,12 @@ def sample_curve(
     """
     K = max(round((s_end - s_start) / h) + 1, 2)
     grid = s_start + h * torch.arange(K, dtype=torch.float64)
-    value = torch.as_tensor(predict.predict(grid, derivative=0), dtype=torch.float64)  # type: ignore[attr-defined]
-    slope = torch.as_tensor(predict.predict(grid, derivative=1), dtype=torch.float64)  # type: ignore[attr-defined]
+    both = getattr(predict, "predict_derivatives", None)
+    if both is not None:  # one search per node for both
+        value, slope = (torch.as_tensor(x, dtype=torch.float64) for x in both(grid, (0, 1)))
+    else:
+        value = torch.as_tensor(predict.predict(grid, derivative=0), dtype=torch.float64)  # type: ignore[attr-defined]
+        slope = torch.as_tensor(predict.predict(grid, derivative=1), dtype=torch.float64)  # type: ignore[attr-defined]
     value = value.reshape(K, -1).cpu()
     slope = slope.reshape(K, -1).cpu()
     return GridCurve(

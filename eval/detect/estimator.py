@@ -88,7 +88,10 @@ class Detector(OutlierMethods):
     `score_samples`, `decision_function`, `predict`, per sample (`sklearn_api`).
 
     Parameters (all keyword-only; times in seconds, on the runs' own `t` axis):
-      order, rho, knots, max_offset_s, time_scale: passed to `fit_runs` (the model curve).
+      order, rho, knots, max_offset_s, time_scale: passed to `fit_runs` (the model curve);
+        knots None (default) = the exact spline on every sample (O(N), docs/method.md §2.9),
+        "auto" or an int = binned cells (§2.7). The leave-one-out curves are refits of the
+        same kind without the run, on the full fit's registration and rho (§6.2).
       window_s: projection window Delta (absorbs local time shifts).
       time_scale_c: projection scale c, standardised units per second, or "auto" (per group,
         the median speed of the curve, so time and value weigh alike at typical speed).
@@ -123,7 +126,7 @@ class Detector(OutlierMethods):
         # the model curve (`trajcheck.model.fit_runs`)
         order: int = 2,
         rho: str | float = "auto",
-        knots: str | int = "auto",
+        knots: str | int | None = None,
         max_offset_s: float = 0.6,
         time_scale: bool = False,
         # the normal projection
@@ -271,11 +274,14 @@ class Detector(OutlierMethods):
         )
         mean_t = torch.as_tensor(mean[layout.perm], dtype=torch.float64)
         scale_t = torch.as_tensor(scale[layout.perm], dtype=torch.float64)
-        model_t = self._fit_model_curve(data, mean_t, scale_t)
-        sums, e_cat, w_cat = self._training_residuals(data, model_t)
-        self.floor_ = self._floor(e_cat, w_cat)
-        self.stats_ = self._local_stats(sums, None)
-        self._calibrate(data, sums, layout.d)
+        try:
+            model_t = self._fit_model_curve(data, mean_t, scale_t)
+            sums, e_cat, w_cat = self._training_residuals(data, model_t)
+            self.floor_ = self._floor(e_cat, w_cat)
+            self.stats_ = self._local_stats(sums, None)
+            self._calibrate(data, sums, layout.d)
+        finally:
+            self.__dict__.pop("_runs_fit", None)  # the multi-run fit is not part of the model
         self.rebuild()
         return self
 
@@ -341,6 +347,9 @@ class Detector(OutlierMethods):
         registered model time (N,) seconds.
         """
         res = self._fit_curve(data)
+        self._runs_fit = res  # the leave-one-out refits reuse its registration and rho
+        if hasattr(res, "report"):  # reference, rounds, converged (docs/method.md §4)
+            self.fitted_on_["registration"] = res.report()
         rho_ = getattr(res.spline, "rho_", None)
         self.rho_ = None if rho_ is None else torch.as_tensor(rho_, dtype=torch.float64).cpu()
         offsets = np.asarray(torch.as_tensor(res.offsets_).cpu(), dtype=np.float64)
@@ -516,27 +525,34 @@ class Detector(OutlierMethods):
         """The scoring model without run r (docs/method.md §6.2): the curve refitted on the
         other runs, mapped onto the full model's time axis, and the other runs' residual
         statistics alone (their cell sums), taken about that curve (`_curve_shift`)."""
+        lo, hi = self.support_
+        full = getattr(self, "_runs_fit", None)
+        if hasattr(full, "refit_without"):
+            # Exact for the other runs, on the full model's time axis: their registration and
+            # the per-channel rho are the full fit's (`RunsFit.refit_without`, §2.9).
+            spline: Any = full.refit_without(data, r)
+        else:  # a custom fitter: refit with its own registration, mapped onto this axis
+            spline = self._mapped_refit(r, data, offsets, scales)
+        curve = sample_curve(spline, lo, hi, self.curve_dt, mean=self.mean_, scale=self.scale_)
+        stats = self._local_stats(sums, r, self._curve_shift(curve, sums))
+        return self._scoring_model(curve, stats)
+
+    def _mapped_refit(
+        self,
+        r: int,
+        data: list[tuple[np.ndarray, np.ndarray]],
+        offsets: np.ndarray,
+        scales: np.ndarray,
+    ) -> _MappedSpline:
+        """The curve without run r from the fitter (registration and all) at the full fit's
+        rho, mapped onto the full model's time axis by the other runs' registrations."""
         keep = [j for j in range(len(data)) if j != r]
-        # The left-out fits reuse the full fit's per-channel rho: the smoothing is a property
-        # of the channel, and choosing it again per fold would cost most of the fit.
         res = self._fit_curve([data[j] for j in keep], rho=self.rho_)
         off_l = np.asarray(torch.as_tensor(res.offsets_).cpu(), dtype=np.float64)
         sc_l = np.asarray(torch.as_tensor(res.scales_).cpu(), dtype=np.float64)
-        # The refit has its own time axis; map it onto the full model's by the other
-        # runs' registrations: full = a * loo + b.
-        a = float(np.mean(scales[keep] / sc_l))
+        a = float(np.mean(scales[keep] / sc_l))  # full = a * loo + b
         b = float(np.mean(offsets[keep] - a * off_l))
-        lo, hi = self.support_
-        curve = sample_curve(
-            _MappedSpline(res.spline, a, b),
-            lo,
-            hi,
-            self.curve_dt,
-            mean=self.mean_,
-            scale=self.scale_,
-        )
-        stats = self._local_stats(sums, r, self._curve_shift(curve, sums))
-        return self._scoring_model(curve, stats)
+        return _MappedSpline(res.spline, a, b)
 
     def _leave_one_out(
         self,

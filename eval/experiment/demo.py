@@ -59,8 +59,8 @@ def run_demo(
     res = fit_runs(data.runs, rho="auto", knots="auto", device=device)
     seconds = time.perf_counter() - start
     s = np.linspace(STAND_END_S, WALK_END_S, 4000)
-    # Model axis = run 0's clock: truth time s is model time s - offset_0.
-    model = res.spline.predict(s - data.offsets[0]).cpu().numpy()
+    # Model axis = the reference run's clock: truth time s is model time s - its offset.
+    model = res.spline.predict(s - data.offsets[res.reference_]).cpu().numpy()
     err = model - data.truth(s)
     return DemoResult(
         rates_hz=data.rates_hz,

@@ -232,6 +232,21 @@ def test_fit_summary_states_the_rule_and_the_rate_it_delivers() -> None:
     )
 
 
+def test_fit_summary_warns_when_the_registration_did_not_converge() -> None:
+    reg = {"converged": False, "change_s": 3.2e-4, "rounds": 8, "tol_s": 1e-5}
+    det = SimpleNamespace(
+        n_runs_=12, channels_=["a"], groups_=[0], thresholds_=(3.0, 27.0),
+        calibration_=_calibration(), fitted_on_={"registration": reg},
+    )  # fmt: skip
+    last = fit_summary(det, Path("m.model")).splitlines()[-1]
+    assert last == (
+        "warning: the registration did not converge (a run's model time still moved "
+        "0.00032 s after 8 rounds; tolerance 1e-05 s)"
+    )
+    det.fitted_on_["registration"] = {**reg, "converged": True}
+    assert len(fit_summary(det, Path("m.model")).splitlines()) == 2
+
+
 def test_score_checks_its_options_before_loading_anything(tmp_path: Path) -> None:
     model = tmp_path / "none.model"
     with pytest.raises(typer.BadParameter, match="--address needs --engine ray"):

@@ -118,6 +118,10 @@ def test_fit_records_what_it_was_fitted_on(trained: Detector) -> None:
     assert trained.min_runs_ == 5
     # Registration: the runs started up to 0.2 s apart.
     assert np.ptp(trained.offsets_) > 0.05
+    reg = trained.fitted_on_["registration"]  # recorded in the model file (JSON header)
+    assert reg["converged"]
+    assert reg["change_s"] <= reg["tol_s"] == 1e-5
+    assert trained.offsets_[reg["reference"]] == 0.0
 
 
 def test_thresholds_are_one_parametric_rule_for_the_pair(trained: Detector) -> None:
@@ -231,6 +235,7 @@ def test_save_load_round_trip(
     assert back.channels_ == trained.channels_
     assert back.run_ids_ == trained.run_ids_
     assert back.robot_ == "toy"
+    assert back.fitted_on_["registration"] == trained.fitted_on_["registration"]
     assert back.get_params() == trained.get_params()
     s1, r1 = trained.score(test_runs["knee2"])
     s2, r2 = back.score(test_runs["knee2"])

@@ -71,3 +71,20 @@ def test_state_space_path_same_to_1e10(device: str, order: int, rng: np.random.G
         assert out.device.type == device
         scale = np.abs(ref).max(0)
         assert (np.abs(out.cpu().numpy() - ref).max(0) / scale).max() <= 1e-10, k
+
+
+@pytest.mark.parametrize("device", DEVICES)
+def test_leave_one_out_refit_same_to_1e10(device: str) -> None:
+    # The detector's leave-one-run-out curves (exact refits on the full fit's registration and
+    # rho): the same registration, rho and curve on every device.
+    data = make_runs(4, n_channels=2, rates_hz=(200.0, 300.0), seed=12)
+    cpu = fit_runs(data.runs, knots=None, device="cpu")
+    dev = fit_runs(data.runs, knots=None, device=device)
+    np.testing.assert_allclose(dev.offsets_, cpu.offsets_, atol=1e-10)
+    np.testing.assert_allclose(dev.spline.rho_.cpu().numpy(), cpu.spline.rho_.numpy(), rtol=1e-10)
+    grid = np.linspace(1.0, 9.0, 500)
+    for r in (0, 2):
+        a, b = dev.refit_without(data.runs, r), cpu.refit_without(data.runs, r)
+        for k in (0, 1):
+            out, ref = a.predict(grid, k).cpu().numpy(), b.predict(grid, k).numpy()
+            np.testing.assert_allclose(out, ref, rtol=0, atol=1e-10 * np.abs(ref).max())

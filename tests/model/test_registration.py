@@ -17,10 +17,17 @@ def test_recovers_every_offset_within_2ms(seed: int) -> None:
     assert rates.max() > 800
     assert len({len(t) for t, _ in data.runs}) == 10  # different lengths
     res = fit_runs(data.runs, device="cpu")
-    assert res.offsets_[0] == 0.0
-    assert res.scales_[0] == 1.0
-    estimated = res.offsets_ - res.offsets_[0]
-    true = data.offsets - data.offsets[0]
+    g = res.reference_
+    spans = [t.max() - t.min() for t, _ in data.runs]
+    assert g == int(np.argmax(spans))  # the reference (and gauge) is the longest run
+    assert res.offsets_[g] == 0.0
+    assert res.scales_[g] == 1.0
+    assert res.converged_
+    assert res.change_s_ <= res.tol_s
+    assert 1 <= res.rounds_ <= 8
+    assert len(res.history_) == res.rounds_ + 1
+    estimated = res.offsets_
+    true = data.offsets - data.offsets[g]
     assert np.abs(true).max() > 0.2  # the test needs real shifts
     assert np.abs(estimated - true).max() < 0.002
 
@@ -32,8 +39,9 @@ def test_registration_makes_the_model_sharp() -> None:
     errors = {}
     for register in (True, False):
         res = fit_runs(data.runs, register=register, knots=600, device="cpu")
-        # Model axis = run 0's clock: truth time s is model time s - offset_0 (+ est. offset 0).
-        model = res.spline.predict(s - data.offsets[0]).numpy()
+        # Model axis = the reference's clock: truth time s is model time s - its offset.
+        g = res.reference_
+        model = res.spline.predict(s - data.offsets[g]).numpy()
         errors[register] = np.abs(model - truth).max(0) / data.noise
     assert errors[True].max() < 1.0  # within the noise of one sample
     assert errors[False].min() > 5.0  # pooling shifted runs unregistered smears the model
@@ -42,14 +50,15 @@ def test_registration_makes_the_model_sharp() -> None:
 def test_time_scale_is_recovered() -> None:
     data = make_runs(6, n_channels=3, rates_hz=(200.0, 500.0), time_scale=0.01, seed=5)
     res = fit_runs(data.runs, time_scale=True, knots=600, device="cpu")
-    scales = res.scales_ / res.scales_[0]
-    np.testing.assert_allclose(scales, data.scales / data.scales[0], atol=5e-4)
-    # offsets relative to run 0, in run 0's time units: s = k t + o
-    true = (data.offsets - data.offsets[0]) / data.scales[0]
+    g = res.reference_
+    scales = res.scales_ / res.scales_[g]
+    np.testing.assert_allclose(scales, data.scales / data.scales[g], atol=5e-4)
+    # offsets relative to the reference, in its time units: s = k t + o
+    true = (data.offsets - data.offsets[g]) / data.scales[g]
     assert np.abs(res.offsets_ - true).max() < 0.005
-    # model_time maps each run's clock onto the model axis (run 0's clock): s = k t + o.
+    # model_time maps each run's clock onto the model axis (the reference's clock).
     for r, (t, _) in enumerate(data.runs):
-        want = (data.scales[r] * t + data.offsets[r] - data.offsets[0]) / data.scales[0]
+        want = (data.scales[r] * t + data.offsets[r] - data.offsets[g]) / data.scales[g]
         assert np.abs(res.model_time(r, t) - want).max() < 0.01
 
 
@@ -59,7 +68,7 @@ def test_register_a_new_run_against_the_model() -> None:
     t, Y = data.runs[4]
     offset, scale = res.register(t, Y)
     assert scale == 1.0
-    assert abs(offset - (data.offsets[4] - data.offsets[0])) < 0.002
+    assert abs(offset - (data.offsets[4] - data.offsets[res.reference_])) < 0.002
 
 
 def test_a_run_that_never_overlaps_is_refused() -> None:
@@ -79,7 +88,7 @@ def test_missing_channel_samples_are_ignored() -> None:
         Y[rng.random(len(t)) < 0.2, 1] = np.nan
         runs.append((t, Y))
     res = fit_runs(runs, knots=600, device="cpu")
-    true = data.offsets - data.offsets[0]
+    true = data.offsets - data.offsets[res.reference_]
     assert np.abs(res.offsets_ - true).max() < 0.002
     assert np.isfinite(res.spline.predict(np.linspace(1, 9, 50)).numpy()).all()
 
@@ -111,12 +120,79 @@ def test_fit_registered_checks_its_offsets() -> None:
         fit_registered(data.runs, [0.0, 0.1], device="cpu")
 
 
-def test_a_channel_missing_in_run_0_does_not_fail_the_fit() -> None:
+def test_a_channel_missing_in_the_reference_does_not_fail_the_fit() -> None:
     data = make_runs(4, n_channels=3, rates_hz=(200.0, 500.0), seed=8)
     runs = [(t, Y.copy()) for t, Y in data.runs]
-    runs[0][1][:, 1] = np.nan  # run 0 never saw channel 1
+    g = int(np.argmax([t.max() - t.min() for t, _ in data.runs]))
+    runs[g][1][:, 1] = np.nan  # the reference never saw channel 1
+    runs[0][1][:, 1] = np.nan  # nor did run 0
     res = fit_runs(runs, knots=600, device="cpu")
-    assert np.abs(res.offsets_ - (data.offsets - data.offsets[0])).max() < 0.002
+    assert res.reference_ == g
+    assert np.abs(res.offsets_ - (data.offsets - data.offsets[g])).max() < 0.002
     s = np.linspace(2.0, 8.0, 300)
-    model = res.spline.predict(s - data.offsets[0]).numpy()
+    model = res.spline.predict(s - data.offsets[g]).numpy()
     assert np.all(np.abs(model - data.truth(s)).max(0) < data.noise * 3)  # channel 1 too
+
+
+def test_moments_of_runs_add_up_to_the_moments_of_their_union(rng: np.random.Generator) -> None:
+    # The rounds' model without run r is the two-point reduction of the other runs' summed
+    # moments: the same knots, weights and values as binning their pooled samples directly.
+    import torch
+
+    from trajcheck.model.binning import cell_moments, sum_moments, two_point_knots
+
+    runs = [np.sort(rng.uniform(0.0, 5.0, 3000)) for _ in range(3)]
+    noise = [0.05 * rng.standard_normal((3000, 2)) for _ in runs]
+    ys = [np.stack([np.sin(3 * t), np.cos(t)], 1) + e for t, e in zip(runs, noise, strict=True)]
+    K, width = 400, 5.0 / 400
+    centre = torch.tensor(width * (np.arange(K) + 0.5))
+    zero = torch.zeros(2, dtype=torch.float64)
+
+    def moments(t: np.ndarray, y: np.ndarray):
+        tt, yy = torch.tensor(t), torch.tensor(y)
+        w = torch.ones(len(t), 2, dtype=torch.float64)
+        index = (tt / width).floor().long().clamp(0, K - 1)
+        return cell_moments(tt, yy, w, index, centre, width, zero, scatter=False)
+
+    each = [moments(t, y) for t, y in zip(runs[1:], ys[1:], strict=True)]
+    parts = two_point_knots(sum_moments(each))
+    whole = two_point_knots(moments(np.concatenate(runs[1:]), np.concatenate(ys[1:])))
+    torch.testing.assert_close(parts.knots, whole.knots, rtol=0, atol=1e-12)
+    torch.testing.assert_close(parts.W, whole.W, rtol=0, atol=1e-9)
+    torch.testing.assert_close(parts.Y, whole.Y, rtol=0, atol=1e-10)
+
+
+def test_offsets_beyond_max_offset_are_clamped_and_said() -> None:
+    data = make_runs(6, n_channels=3, rates_hz=(200.0, 500.0), max_offset_s=0.3, seed=9)
+    runs = [(t.copy(), Y) for t, Y in data.runs]
+    g = int(np.argmax([t.max() - t.min() for t, _ in runs]))
+    far = (g + 1) % len(runs)
+    runs[far] = (runs[far][0] - 0.45, runs[far][1])  # this run's model time is 0.45 s later
+    res = fit_runs(runs, knots=600, max_offset_s=0.2, device="cpu")
+    assert np.all(np.abs(res.offsets_) <= 0.2)
+    truth = data.offsets - data.offsets[g]
+    truth[far] += 0.45
+    inside = np.abs(truth) < 0.18
+    assert np.abs(res.offsets_ - truth)[inside].max() < 0.002
+    assert res.clamped_[far]
+    assert res.report()["clamped"] == np.nonzero(res.clamped_)[0].tolist()
+
+
+def test_registration_converges_to_its_tolerance_or_says_so() -> None:
+    from trajcheck.model import RegistrationWarning
+
+    data = make_runs(8, n_channels=3, rates_hz=(200.0, 500.0), seed=10)
+    res = fit_runs(data.runs, knots=600, tol_s=1e-6, device="cpu")
+    changes = [np.abs(b - a).max() for a, b in zip(res.history_, res.history_[1:], strict=False)]
+    assert res.converged_
+    assert res.change_s_ <= 1e-6
+    assert changes[-1] == res.change_s_
+    assert res.rounds_ <= 6  # the joint step: no slow (R - 2) / (R - 1) contraction
+    truth = data.offsets - data.offsets[res.reference_]
+    assert np.abs(res.offsets_ - truth).max() < 0.002
+    with pytest.warns(RegistrationWarning, match="did not converge: after 1 round"):
+        once = fit_runs(data.runs, knots=600, n_iter=1, tol_s=1e-12, device="cpu")
+    assert not once.converged_
+    assert once.rounds_ == 1
+    assert once.report()["converged"] is False
+    assert once.report()["change_s"] > 1e-12
