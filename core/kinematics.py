@@ -44,7 +44,8 @@ def float64_chain(text: str) -> pk.Chain:
     joints = {j.name: j for j in parsed.joints}
     links = parsed.link_map
     chain = pk.build_chain_from_urdf(text)
-    stack = [chain._root]  # the frame tree is public data; the Chain's own root attribute
+    root = chain.find_frame(chain.get_frame_names(exclude_fixed=False)[0])  # breadth-first: root
+    stack = [root]
     while stack:
         f = stack.pop()
         j = joints.get(f.joint.name)
@@ -57,7 +58,7 @@ def float64_chain(text: str) -> pk.Chain:
         lo = links[f.link.name].origin
         f.link.offset = _tf(lo.xyz, lo.rpy) if lo is not None else _tf((0, 0, 0), (0, 0, 0))
         stack.extend(f.children)
-    return pk.Chain(chain._root, dtype=torch.float64)
+    return pk.Chain(root, dtype=torch.float64)
 
 
 def quat_to_matrix(quat: torch.Tensor) -> torch.Tensor:
