@@ -117,7 +117,11 @@ def run_figure(
     name = row.get("name") or row["run_id"]
     verdict = row["verdict"]
     ratio = times_threshold(row.get("statistic"), row.get("threshold"))
-    title = f"{row.get('scenario', '?')} / {name}: {verdict}, run statistic {ratio} its threshold"
+    training = " (a training run)" if row.get("training") else ""
+    title = (
+        f"{row.get('scenario', '?')} / {name}{training}: {verdict}, run statistic {ratio} "
+        "its threshold"
+    )
     smoothing = getattr(source, "smoothing", None)
     panels = source.panels(row["run_id"], list(channels), samples) if source and channels else []
     return RunFigure(

@@ -52,11 +52,8 @@ def print_summary(summary: Mapping[str, Any], console: Console | None = None) ->
         title=f"trajcheck report: {summary['n_anomalous']} of {summary['n_runs']} runs anomalous"
     )
     rows = run_table(summary)
-    # The terminal is narrow: the run id goes under the run's name, top channels are shown for
-    # flagged runs only, and a column left empty is left out.
-    top = RUN_HEADERS.index("top channels")
-    for r in rows:
-        r[top] = "" if r[2] == NORMAL else r[top]
+    # The terminal is narrow: the run id goes under the run's name and a column left empty is
+    # left out.
     keep = [i for i in range(len(RUN_HEADERS) - 1) if i < 3 or any(r[i] for r in rows)]
     for i in keep:
         table.add_column(RUN_HEADERS[i], overflow="fold", no_wrap=i == 2)

@@ -85,11 +85,12 @@ def plot_run(
         raise ReportError(f"{out}: the figure is written as {' or '.join(FORMATS)}")
     scores, lake_path, model_path = read_with_inputs(scores_path, lake, model)
     truth, scenarios = truth_from_lake(lake_path) if lake_path is not None else ({}, {})
-    summary = summarize(scores, None, scenarios, names=run_names(lake_path))
+    source = _source(model_path, lake_path)
+    training = source.detector.run_ids_ if source is not None else ()
+    summary = summarize(scores, None, scenarios, exclude=training, names=run_names(lake_path))
     row = find_run(summary["runs"], run, scores_path)
     path = Path(out) if out is not None else Path(figure_name(row["run_id"]))
     samples = scores.samples[scores.samples["run_id"] == row["run_id"]]
-    source = _source(model_path, lake_path)
     if channels:
         _check_channels(channels, source, model_path)
         drawn = list(dict.fromkeys(channels))

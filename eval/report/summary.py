@@ -286,8 +286,10 @@ def times_threshold(statistic: float | None, threshold: float | None) -> str:
 
 def run_table(summary: Mapping[str, Any]) -> list[list[str]]:
     """Rows (scenario, run, verdict, statistic as a multiple of the threshold, first anomaly,
-    top channels, truth, reason, run id); run: the source file (`summarize`'s names); reason
-    is empty where SCORES gives none (`runs.parquet`'s `reason` column)."""
+    top channels, truth, reason, run id); run: the source file (`summarize`'s names); top
+    channels only for runs not normal (a normal run's "top" channels are noise a reader would
+    take for a finding; the JSON keeps them); reason is empty where SCORES gives none
+    (`runs.parquet`'s `reason` column)."""
     out = []
     for r in summary["runs"]:
         first = "" if r["first_anomaly_s"] is None else f"{r['first_anomaly_s']:.3f}"
@@ -301,7 +303,7 @@ def run_table(summary: Mapping[str, Any]) -> list[list[str]]:
                 r["verdict"],
                 times_threshold(r["statistic"], r["threshold"]),
                 first,
-                ", ".join(r["top_channels"][:3]),
+                "" if r["verdict"] == NORMAL else ", ".join(r["top_channels"][:3]),
                 truth,
                 r["reason"] or "",
                 r["run_id"],

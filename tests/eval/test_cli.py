@@ -54,6 +54,8 @@ PLANNED = (
     "score",
     "calibrate",
     "report",
+    "plot",
+    "export",
     "run",
     "info",
     "demo",
