@@ -39,8 +39,9 @@ from trajcheck.ingest.rawdecode import (
     SensorDecoder,
     decode_string,
 )
+from trajcheck.ingest.recover import RecoveredBag, listed_counts, open_recovered
 from trajcheck.ingest.sensors import SENSOR_GROUPS, SensorGroup, SensorTrack, sensor_group
-from trajcheck.ingest.sources import ROS1, Source
+from trajcheck.ingest.sources import ROS1, ROS2_MCAP, Source
 
 if TYPE_CHECKING:
     from rosbags.interfaces import Connection
@@ -105,9 +106,11 @@ class BagRun:
         rows_per_piece: int = 16384,
         max_stamp_skew_s: float = 2.0,
         topics: BagTopics | None = None,
+        recover: bool = True,
     ) -> None:
         self.source = source
         self.topics = topics or BagTopics()
+        self.recover = recover
         self.profile = profile
         self.rows_per_piece = rows_per_piece
         self.max_skew_ns = int(max_stamp_skew_s * 1e9)
@@ -144,14 +147,32 @@ class BagRun:
             reader = Reader1(self.source.path) if is1 else Reader2(self.source.path)
             reader.open()
         except Exception as err:  # rosbags raises many kinds on damaged files
-            raise self._fail("cannot open the bag", err) from err
+            reader = self._recovered(err, is1)
         try:
             yield from self._read(reader, is1)
         finally:
             with contextlib.suppress(Exception):  # a damaged reader must not hide the real error
                 reader.close()
 
-    def _topics(self, reader: Reader1 | Reader2, is1: bool) -> _Topics:
+    def _recovered(self, err: Exception, is1: bool) -> RecoveredBag:
+        """The bag read by a sequential scan (`recover`), for a ROS1 bag or MCAP files that
+        rosbags cannot open (a cut-off file); the open error where recovery is off or finds
+        no complete message."""
+        storage = [p for p in self.source.content if p.suffix in (".bag", ".mcap")]
+        if not self.recover or self.source.format not in (ROS1, ROS2_MCAP) or not storage:
+            raise self._fail("cannot open the bag", err) from err
+        try:
+            reader = open_recovered(storage, ros1=is1, expected=listed_counts(self.source.path))
+        except CorruptSourceError as scan_err:
+            detail = str(err) or type(err).__name__
+            raise CorruptSourceError(
+                f"{self.source.path}: cannot open the bag: {detail}; no complete message to "
+                f"recover ({scan_err})"
+            ) from err
+        self.notes.append(reader.note(err))
+        return reader
+
+    def _topics(self, reader: Reader1 | Reader2 | RecoveredBag, is1: bool) -> _Topics:
         """The connections to read; notes the JointState topics left out and ROS2 metadata truth."""
         conns = list(reader.connections)
         chosen = self.topics
@@ -177,7 +198,8 @@ class BagRun:
             (c for c in conns if c.topic == TRUTH_TOPIC and c.msgtype in STRING_TYPES), None
         )
         if not is1:
-            custom = getattr(getattr(reader.storage, "metadata", None), "custom", None) or {}
+            storage = getattr(reader, "storage", None)  # none on a recovered bag
+            custom = getattr(getattr(storage, "metadata", None), "custom", None) or {}
             if isinstance(custom, dict) and isinstance(custom.get(TRUTH_KEY), str):
                 self.truth, self.truth_origin = custom[TRUTH_KEY], "ros2 metadata custom_data"
         # A ROS1 bag has one connection per publisher: take every one on the chosen topics.
@@ -226,7 +248,7 @@ class BagRun:
             )
         return max(typed, key=lambda c: c.msgcount)
 
-    def _read(self, reader: Reader1 | Reader2, is1: bool) -> Iterator[Piece]:
+    def _read(self, reader: Reader1 | Reader2 | RecoveredBag, is1: bool) -> Iterator[Piece]:
         typestore = get_typestore(Stores.ROS1_NOETIC if is1 else Stores.ROS2_HUMBLE)
         topics = self._topics(reader, is1)
         js, odom = topics.joint_states, topics.odometry

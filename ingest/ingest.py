@@ -14,6 +14,7 @@ from trajcheck.ingest import com as com_mod
 from trajcheck.ingest.bag import BagRun, BagTopics
 from trajcheck.ingest.channels import Piece, lake_channels
 from trajcheck.ingest.clean import null_invalid, sort_dedupe
+from trajcheck.ingest.csv_source import CsvSource
 from trajcheck.ingest.errors import (
     IngestError,
     LakeError,
@@ -33,7 +34,7 @@ from trajcheck.ingest.runs_row import (
     split_counts,
     truth_fields,
 )
-from trajcheck.ingest.sources import PARQUET, Source, discover
+from trajcheck.ingest.sources import CSV, PARQUET, Source, discover
 from trajcheck.ingest.writer import CommitHook, RunWriter, no_hook, sweep
 
 #: progress(done, total, path): called after each source.
@@ -102,6 +103,7 @@ class _Options:
     hook: CommitHook
     labels: dict[str, str] = field(default_factory=dict)
     topics: BagTopics = field(default_factory=BagTopics)
+    recover: bool = True
 
 
 def ingest_paths(
@@ -120,6 +122,7 @@ def ingest_paths(
     labels: Mapping[str, str] | None = None,
     topics: BagTopics | None = None,
     urdf: str | Path | None = None,
+    recover: bool = True,
 ) -> IngestReport:
     """Ingest bags and Parquet files (files, folders searched recursively, globs) into `lake`.
 
@@ -134,6 +137,9 @@ def ingest_paths(
         reported as `not_followed`. Every real folder is walked once either way.
     labels: key -> value put on every run added (see `trajcheck.ingest.labels`).
     topics: the bag topics to read (default: detected, see `BagTopics`).
+    recover: read the complete messages of a ROS1 bag or MCAP file that rosbags cannot open
+        (cut off: no index, no footer) by a sequential scan, noting it (`ingest.recover`);
+        False refuses such files.
 
     A lake that cannot be written (read-only, full) fails each source that needs writing
     with a `LakeWriteError` line; sources already in it are still skipped.
@@ -153,6 +159,7 @@ def ingest_paths(
         hook=commit_hook,
         labels=check_labels(labels),
         topics=topics or BagTopics(),
+        recover=recover,
     )
     found = discover(paths, follow_links=follow_links)
     report = IngestReport()
@@ -193,7 +200,7 @@ def _ingest_source(source: Source, lake: Lake, opts: _Options) -> SourceResult:
         sha = source.sha256()
     except OSError as err:
         raise SourceError(f"{source.path}: cannot read: {err.strerror or err}") from err
-    if source.format != PARQUET:
+    if source.format not in (PARQUET, CSV):
         return _ingest_bag(source, sha, lake, opts)
     return _ingest_parquet(source, sha, lake, opts)
 
@@ -203,7 +210,11 @@ def _ingest_bag(source: Source, sha: str, lake: Lake, opts: _Options) -> SourceR
     if runs_file(lake.path, run_id).exists():
         return SourceResult(source.path, SKIPPED, [run_id])
     bag = BagRun(
-        source, profile=opts.profile, rows_per_piece=opts.rows_per_piece, topics=opts.topics
+        source,
+        profile=opts.profile,
+        rows_per_piece=opts.rows_per_piece,
+        topics=opts.topics,
+        recover=opts.recover,
     )
     run = RunInput(
         run_id=run_id,
@@ -224,7 +235,8 @@ def _ingest_bag(source: Source, sha: str, lake: Lake, opts: _Options) -> SourceR
 
 
 def _ingest_parquet(source: Source, sha: str, lake: Lake, opts: _Options) -> SourceResult:
-    pqs = ParquetSource(
+    kind = CsvSource if source.format == CSV else ParquetSource
+    pqs = kind(
         source, mapping=opts.mapping, profile=opts.profile, rows_per_piece=opts.rows_per_piece
     )
     ids, total, any_added = [], 0, False

@@ -20,6 +20,7 @@ from collections import Counter
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Protocol
 
 import numpy as np
 import pyarrow as pa
@@ -62,8 +63,53 @@ class LongRun:
     rows: int = 0
 
 
+class BatchSource(Protocol):
+    """A table file read in batches: Parquet (`ParquetTable`) or CSV (`csv_source.CsvTable`)."""
+
+    def batches(
+        self, columns: list[str] | None, groups: list[int] | None, size: int
+    ) -> Iterator[pa.RecordBatch]:
+        """Batches of `columns` (None: all) of the row groups `groups` (None: all)."""
+        ...
+
+    def groups_with(self, column: str, key: str) -> list[int] | None:
+        """Row groups whose `column` may hold `key` (None: all)."""
+        ...
+
+
+class ParquetTable:
+    """A Parquet file as a `BatchSource`: one row group after the other, statistics used to
+    skip row groups without a run."""
+
+    def __init__(self, file: pq.ParquetFile) -> None:
+        self.file = file
+
+    def batches(
+        self, columns: list[str] | None, groups: list[int] | None, size: int
+    ) -> Iterator[pa.RecordBatch]:
+        """See `row_group_batches`."""
+        return row_group_batches(self.file, columns, groups, size)
+
+    def groups_with(self, column: str, key: str) -> list[int] | None:
+        """Row groups that may hold `key` by their `column` statistics (None: all)."""
+        meta = self.file.metadata
+        names = [meta.schema.column(k).path for k in range(meta.num_columns)]
+        if column not in names or not pa.types.is_string(self.file.schema_arrow.field(column).type):
+            return None
+        k = names.index(column)
+        groups = []
+        for i in range(meta.num_row_groups):
+            st = meta.row_group(i).column(k).statistics
+            try:
+                if st is None or not st.has_min_max or st.min <= key <= st.max:
+                    groups.append(i)
+            except TypeError:  # statistics as bytes: cannot tell
+                groups.append(i)
+        return groups
+
+
 class LongFile:
-    """A long-layout Parquet file read in batches.
+    """A long-layout table file (Parquet or CSV) read in batches.
 
     time_of: time column (pyarrow array) -> (K,) int64 ns, checked (see `timecol`).
     rows_per_piece: samples per piece handed on.
@@ -71,13 +117,13 @@ class LongFile:
 
     def __init__(
         self,
-        file: pq.ParquetFile,
+        table: BatchSource,
         path: Path,
         cols: LongColumns,
         time_of: Callable[[pa.Array], np.ndarray],
         rows_per_piece: int,
     ) -> None:
-        self.file, self.path, self.cols = file, path, cols
+        self.table, self.path, self.cols = table, path, cols
         self.time_of = time_of
         self.rows_per_piece = max(1, rows_per_piece)
 
@@ -86,7 +132,7 @@ class LongFile:
         self, columns: list[str], groups: list[int] | None, size: int
     ) -> Iterator[pa.RecordBatch]:
         try:
-            yield from row_group_batches(self.file, columns, groups, size)
+            yield from self.table.batches(columns, groups, size)
         except (pa.ArrowException, OSError) as err:
             raise CorruptSourceError(f"{self.path}: cannot read Parquet data: {err}") from err
 
@@ -128,25 +174,6 @@ class LongFile:
                 run.rows += rows.size
         return list(runs.values())
 
-    def _groups_with(self, key: str) -> list[int] | None:
-        """Row groups that may hold `key` by their run-column statistics (None: all)."""
-        meta = self.file.metadata
-        names = [meta.schema.column(k).path for k in range(meta.num_columns)]
-        if self.cols.run not in names or not pa.types.is_string(
-            self.file.schema_arrow.field(self.cols.run).type
-        ):
-            return None
-        k = names.index(self.cols.run)
-        groups = []
-        for i in range(meta.num_row_groups):
-            st = meta.row_group(i).column(k).statistics
-            try:
-                if st is None or not st.has_min_max or st.min <= key <= st.max:
-                    groups.append(i)
-            except TypeError:  # statistics as bytes: cannot tell
-                groups.append(i)
-        return groups
-
     # -- pass 2 ---------------------------------------------------------------------------------
     def pieces(
         self, run: LongRun, index: dict[str, int], n_joints: int, dropped: Counter[str]
@@ -161,7 +188,7 @@ class LongFile:
         columns = [c.run, c.time, c.joint, *(v for v, _ in c.values), *c.sensors]
         held: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = []
         n_held = 0
-        for batch in self._batches(columns, self._groups_with(run.key), limit):
+        for batch in self._batches(columns, self.table.groups_with(c.run, run.key), limit):
             rows = self._rows(batch, run.key, index, n_joints)
             if rows is None:
                 continue

@@ -11,6 +11,7 @@ from __future__ import annotations
 from collections import Counter
 from collections.abc import Iterator
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 import pyarrow as pa
@@ -19,7 +20,13 @@ from trajcheck.core import parquet
 from trajcheck.ingest.channels import BASE_FIELDS, FIELDS, Piece
 from trajcheck.ingest.clean import MISSING
 from trajcheck.ingest.errors import CorruptSourceError, MappingError, ParquetSchemaError
-from trajcheck.ingest.parquet_long import LongColumns, LongFile, float_column, row_group_batches
+from trajcheck.ingest.parquet_long import (
+    BatchSource,
+    LongColumns,
+    LongFile,
+    ParquetTable,
+    float_column,
+)
 from trajcheck.ingest.profiles import RobotProfile, resolve_profile
 from trajcheck.ingest.rename import compile_renames, rename_columns
 from trajcheck.ingest.sensors import SENSOR_CHANNELS, null_invalid_sensors
@@ -82,7 +89,15 @@ class ParquetRun:
 
 
 class ParquetSource:
-    """A Parquet input file: its truth metadata and its runs."""
+    """A Parquet input file: its truth metadata and its runs.
+
+    Subclasses read other files in the same layouts (`csv_source.CsvSource`): they set
+    `formats`, `kind` and `time_candidates` and give `_open_file` and `_fix_types`.
+    """
+
+    formats: tuple[str, str] = (WIDE, LONG)  # runs.format of the wide and the long layout
+    kind = "Parquet"  # the file type, in messages
+    time_candidates: tuple[str, ...] = ("t_ns", "t")  # time columns taken in "auto"
 
     def __init__(
         self,
@@ -96,36 +111,45 @@ class ParquetSource:
         self.mapping = mapping or ParquetMapping()
         self.profile = profile
         self.rows_per_piece = rows_per_piece
-        path = source.path
-        try:
-            self.file = parquet.ParquetFile(path)  # pages with a CRC are verified
-            self.notes = [] if parquet.has_page_checksums(path) else [NO_CHECKSUM_NOTE]
-            self.schema = self.file.schema_arrow
-        except (pa.ArrowException, OSError) as err:
-            raise CorruptSourceError(f"{path}: not a readable Parquet file: {err}") from err
-        meta = self.schema.metadata or {}
-        raw = meta.get(TRUTH_KEY)
-        self.truth = raw.decode("utf-8", "replace") if raw is not None else None
+        self._open_file(source.path)
         names = self.schema.names
         m = self.mapping
         self.layout = m.layout
         if self.layout == "auto":
             self.layout = "long" if m.joint in names else "wide"
         self.time_col = self._time_column(names)
+        self.time_unit = m.time_unit
+
+    def _open_file(self, path: Path) -> None:
+        """Set `table`, `schema`, `notes` and `truth` (from the file's metadata)."""
+        try:
+            self.file = parquet.ParquetFile(path)  # pages with a CRC are verified
+            self.notes = [] if parquet.has_page_checksums(path) else [NO_CHECKSUM_NOTE]
+            self.schema = self.file.schema_arrow
+        except (pa.ArrowException, OSError) as err:
+            raise CorruptSourceError(f"{path}: not a readable Parquet file: {err}") from err
+        self.table: BatchSource = ParquetTable(self.file)
+        meta = self.schema.metadata or {}
+        raw = meta.get(TRUTH_KEY)
+        self.truth = raw.decode("utf-8", "replace") if raw is not None else None
+
+    def _fix_types(self, value_columns: list[str], text_columns: list[str]) -> None:
+        """Called with the columns a layout reads, before any is read (a Parquet file's
+        types are its own; `CsvSource` fixes the types it infers)."""
 
     def _missing(self, needed: list[str], what: str) -> None:
         names = self.schema.names
         missing = [c for c in needed if c not in names]
         if missing:
             raise ParquetSchemaError(
-                f"{self.source.path}: {what} Parquet needs columns {missing}, which are absent; "
-                f"columns: {names[:12]}{' ...' if len(names) > 12 else ''} "
+                f"{self.source.path}: {what} {self.kind} needs columns {missing}, which are "
+                f"absent; columns: {names[:12]}{' ...' if len(names) > 12 else ''} "
                 "(map names with the column-mapping options)"
             )
 
     def _check_numbers(self, column: str) -> None:
         typ = self.schema.field(column).type
-        if not (pa.types.is_floating(typ) or pa.types.is_integer(typ)):
+        if not (pa.types.is_floating(typ) or pa.types.is_integer(typ) or pa.types.is_null(typ)):
             raise ParquetSchemaError(
                 f"{self.source.path}: column {column!r} has type {typ}, expected numbers"
             )
@@ -135,7 +159,7 @@ class ParquetSource:
         if m.time != "auto":
             self._missing([m.time], self.layout)
             return m.time
-        for cand in ("t_ns", "t"):
+        for cand in self.time_candidates:
             if cand in names:
                 return cand
         self._missing(["t"], self.layout)
@@ -143,9 +167,7 @@ class ParquetSource:
 
     def _to_ns(self, col: pa.ChunkedArray | pa.Array) -> np.ndarray:
         """(K,) int64 ns of the time column, checked (see `timecol.time_to_ns`)."""
-        return time_to_ns(
-            col, path=self.source.path, name=self.time_col, unit=self.mapping.time_unit
-        )
+        return time_to_ns(col, path=self.source.path, name=self.time_col, unit=self.time_unit)
 
     def runs(self) -> list[ParquetRun]:
         """The file's runs (one for the wide layout)."""
@@ -162,8 +184,9 @@ class ParquetSource:
                 joints.setdefault(joint, {})[fld] = src
         if not joints:
             raise ParquetSchemaError(
-                f"{self.source.path}: wide Parquet has no `<joint>{m.separator}position|velocity|"
-                f"effort` column; columns: {self.schema.names[:12]} (use the mapping options)"
+                f"{self.source.path}: wide {self.kind} has no "
+                f"`<joint>{m.separator}position|velocity|effort` column; columns: "
+                f"{self.schema.names[:12]} (use the mapping options)"
             )
         notes: list[str] = list(self.notes)
         profile = resolve_profile(self.profile, joints, notes)
@@ -180,7 +203,10 @@ class ParquetSource:
         sensors = {c: sensors[c] for c in SENSOR_CHANNELS if c in sensors}
         for src in sensors.values():
             self._check_numbers(src)
-        run = ParquetRun(None, profile, iter(()), WIDE, f"column:{self.time_col}", notes=notes)
+        used = [c for cols in joints.values() for c in cols.values()] + list(sensors.values())
+        self._fix_types(used + (base_cols if has_base else []), [])
+        fmt = self.formats[0]
+        run = ParquetRun(None, profile, iter(()), fmt, f"column:{self.time_col}", notes=notes)
         run.sensor_channels = list(sensors)
         run.pieces = self._wide_pieces(
             joints, index, profile, base_cols if has_base else None, sensors, run.dropped
@@ -189,8 +215,12 @@ class ParquetSource:
 
     def _wide_pieces(self, joints, index, profile, base_cols, sensors, counts) -> Iterator[Piece]:  # type: ignore[no-untyped-def]
         J = len(profile.joint_names)
+        columns = [self.time_col] + [c for cols in joints.values() for c in cols.values()]
+        columns += list(sensors.values()) + (base_cols or [])
         try:
-            for batch in row_group_batches(self.file, None, None, self.rows_per_piece):
+            for batch in self.table.batches(
+                list(dict.fromkeys(columns)), None, self.rows_per_piece
+            ):
                 t_ns = self._to_ns(batch.column(self.time_col))
                 arr = np.full((batch.num_rows, J, 3), MISSING)
                 for joint, cols in joints.items():
@@ -216,7 +246,7 @@ class ParquetSource:
                 yield Piece(t_ns, arr, base, twist_in_child=False, sensors=sens)  # world frame
         except (pa.ArrowException, OSError) as err:
             raise CorruptSourceError(
-                f"{self.source.path}: cannot read Parquet data: {err}"
+                f"{self.source.path}: cannot read {self.kind} data: {err}"
             ) from err
 
     # -- long -----------------------------------------------------------------------------------
@@ -233,11 +263,12 @@ class ParquetSource:
         sensors = tuple(c for c in SENSOR_CHANNELS if c in self.schema.names)
         for c in sensors:
             self._check_numbers(c)
+        self._fix_types([c for c, _ in values] + list(sensors), [m.run, m.joint])
         cols = LongColumns(m.run, m.joint, self.time_col, values, sensors)
-        reader = LongFile(self.file, self.source.path, cols, self._to_ns, self.rows_per_piece)
+        reader = LongFile(self.table, self.source.path, cols, self._to_ns, self.rows_per_piece)
         scans = reader.scan()
         if not scans:
-            raise ParquetSchemaError(f"{self.source.path}: long Parquet has no rows")
+            raise ParquetSchemaError(f"{self.source.path}: long {self.kind} has no rows")
         out = []
         for scan in scans:
             notes: list[str] = list(self.notes)
@@ -245,7 +276,9 @@ class ParquetSource:
             index = profile.index_map()
             if any(n not in index for n in scan.joints):
                 notes.append(f"rows of joints outside profile {profile.name} skipped")
-            run = ParquetRun(scan.key, profile, iter(()), LONG, f"column:{self.time_col}")
+            run = ParquetRun(
+                scan.key, profile, iter(()), self.formats[1], f"column:{self.time_col}"
+            )
             run.notes = notes
             run.sensor_channels = list(sensors)
             run.pieces = reader.pieces(scan, index, len(profile.joint_names), run.dropped)

@@ -24,7 +24,10 @@ ROS1 = "ros1"
 ROS2_SQLITE = "ros2-sqlite3"
 ROS2_MCAP = "ros2-mcap"
 PARQUET = "parquet"
-_SUFFIXES = {".bag": ROS1, ".db3": ROS2_SQLITE, ".mcap": ROS2_MCAP, ".parquet": PARQUET}
+CSV = "csv"
+_SUFFIXES = {
+    ".bag": ROS1, ".db3": ROS2_SQLITE, ".mcap": ROS2_MCAP, ".parquet": PARQUET, ".csv": CSV
+}  # fmt: skip
 _TRUTH_SUFFIX = ".truth.json"
 
 
@@ -33,7 +36,7 @@ class Source:
     """One ingestible input.
 
     path: the file, or the ROS2 bag folder.
-    format: ros1 | ros2-sqlite3 | ros2-mcap | parquet.
+    format: ros1 | ros2-sqlite3 | ros2-mcap | parquet | csv.
     content: the files whose bytes identify the source (hashed in this order).
     note: how the source was found, when that matters (e.g. a folder without metadata.yaml).
     """
@@ -77,7 +80,8 @@ def classify(path: Path) -> Source:
     fmt = _SUFFIXES.get(path.suffix.lower())
     if fmt is None:
         raise UnsupportedSourceError(
-            f"{path}: unknown file type {path.suffix!r}; expected .bag, .db3, .mcap or .parquet"
+            f"{path}: unknown file type {path.suffix!r}; "
+            "expected .bag, .db3, .mcap, .parquet or .csv"
         )
     _check_regular(path)
     note = None
@@ -299,7 +303,7 @@ def _named(path: Path, magic: bool, walker: _Walker) -> list[Source]:
         quiet = len(found.problems) + len(found.not_followed) > before
         if not sources and not magic and not quiet:
             found.problems.append(
-                (path, MissingSourceError(f"{path}: no bag or Parquet file in this folder"))
+                (path, MissingSourceError(f"{path}: no bag, Parquet or CSV file in this folder"))
             )
         return sources
     try:

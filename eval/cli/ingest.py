@@ -136,6 +136,13 @@ def ingest(
     imu_topic: Annotated[
         str | None, typer.Option("--imu-topic", help="Imu topic (default: /imu).")
     ] = None,
+    recover: Annotated[
+        bool,
+        typer.Option(
+            "--recover/--no-recover",
+            help="Read the complete messages of cut-off bags (no index, no MCAP footer).",
+        ),
+    ] = True,
     follow_links: Annotated[
         bool,
         typer.Option(
@@ -182,6 +189,7 @@ def ingest(
             labels=parse_labels(labels),
             topics=parse_topics(joint_topic, odom_topic, wrench_topic, imu_topic),
             urdf=urdf,
+            recover=recover,
         )
     print_report(report, lake)
     if not report.ok:

@@ -3,7 +3,8 @@ already holds a run. Each must give exit status 1, an `Error: <file>: ...` line 
 and the problem, no traceback, and leave every byte under the lake as it was.
 
 Kinds: ROS1 bags, ROS2 bag folders (.db3 and .mcap), bare ROS2 storage files, Parquet in the
-wide and the long layout, and paths (links, pipes, folders). CSV is not an input format yet.
+wide and the long layout, and paths (links, pipes, folders); CSV in test_csv_inputs.py.
+Cut-off bags are recovered by default (test_cut_off_bags.py): here with `--no-recover`.
 `CASES` lists them; `test_the_catalogue_has_at_least_40_kinds` counts them.
 """
 
@@ -99,7 +100,7 @@ def ros1_random_bytes(tmp: Path) -> Case:
 def ros1_truncated(tmp: Path) -> Case:
     bag = write_bag(tmp / "run", "ros1", make_recording(100))
     _truncate(bag, 0.5)
-    return Case(bag, "Bag index looks damaged")
+    return Case(bag, "Bag index looks damaged", args=["--no-recover"])  # else recovered
 
 
 @case("ros1")
@@ -109,7 +110,7 @@ def ros1_unindexed(tmp: Path) -> Case:
     at = data.index(b"index_pos=") + len(b"index_pos=")
     data[at : at + 8] = bytes(8)  # what a killed writer leaves
     bag.write_bytes(bytes(data))
-    return Case(bag, "Bag is not indexed")
+    return Case(bag, "Bag is not indexed", args=["--no-recover"])
 
 
 @case("ros1")
@@ -285,7 +286,7 @@ def mcap_random_storage(tmp: Path) -> Case:
 def mcap_truncated(tmp: Path) -> Case:
     bag = _mcap(tmp)
     _truncate(_storage(bag), 1 / 3)
-    return Case(bag, "File end magic is invalid")
+    return Case(bag, "File end magic is invalid", args=["--no-recover"])
 
 
 @case("ros2-mcap")
@@ -326,7 +327,7 @@ def bare_mcap_truncated(tmp: Path) -> Case:
     loose = tmp / "loose.mcap"
     shutil.copy(_storage(bag), loose)
     _truncate(loose, 0.5)
-    return Case(loose, "File end magic is invalid")
+    return Case(loose, "File end magic is invalid", args=["--no-recover"])
 
 
 # -- Parquet, wide layout --------------------------------------------------------------------------
@@ -572,14 +573,14 @@ def path_fifo(tmp: Path) -> Case:
 
 @case("path")
 def path_unknown_suffix(tmp: Path) -> Case:
-    (tmp / "log.csv").write_text("t,x\n0,1\n")
-    return Case(tmp / "log.csv", "unknown file type '.csv'")
+    (tmp / "log.txt").write_text("t,x\n0,1\n")
+    return Case(tmp / "log.txt", "unknown file type '.txt'")
 
 
 @case("path")
 def path_folder_named_like_a_bag(tmp: Path) -> Case:
     (tmp / "dir.bag").mkdir()
-    return Case(tmp / "dir.bag", "no bag or Parquet file in this folder")
+    return Case(tmp / "dir.bag", "no bag, Parquet or CSV file in this folder")
 
 
 @case("path")

@@ -28,8 +28,8 @@ from trajcheck.ingest import (
 J = len(JOINT_NAMES)
 
 
-def _one_error(path: Path, lake: Path) -> str:
-    report = ingest_paths([path], lake, com=False)
+def _one_error(path: Path, lake: Path, *, recover: bool = True) -> str:
+    report = ingest_paths([path], lake, com=False, recover=recover)
     assert not report.ok
     assert len(report.failed) == 1
     msg = report.failed[0].error
@@ -66,7 +66,7 @@ def test_truncated_ros1_bag(tmp_path: Path) -> None:
     data = bag.read_bytes()
     bag.write_bytes(data[: len(data) // 2])
     with pytest.raises(CorruptSourceError, match=r"run\.bag: cannot open the bag"):
-        ingest_paths([bag], tmp_path / "lake", strict=True)
+        ingest_paths([bag], tmp_path / "lake", strict=True, recover=False)
 
 
 def test_unindexed_ros1_bag_from_a_killed_writer(tmp_path: Path) -> None:
@@ -76,7 +76,7 @@ def test_unindexed_ros1_bag_from_a_killed_writer(tmp_path: Path) -> None:
     data[at : at + 8] = bytes(8)  # what the writer leaves until close() patches it
     bag.write_bytes(bytes(data))
     with pytest.raises(CorruptSourceError, match=r"not indexed"):
-        ingest_paths([bag], tmp_path / "lake", strict=True)
+        ingest_paths([bag], tmp_path / "lake", strict=True, recover=False)
 
 
 @pytest.mark.parametrize("fmt", ["ros2-sqlite3", "ros2-mcap"])
@@ -85,7 +85,7 @@ def test_truncated_ros2_storage(tmp_path: Path, fmt: str) -> None:
     store = _storage(bag)
     data = store.read_bytes()
     store.write_bytes(data[: len(data) // 3])
-    msg = _one_error(bag, tmp_path / "lake")
+    msg = _one_error(bag, tmp_path / "lake", recover=False)  # an MCAP file is recovered else
     assert "cannot" in msg
 
 
@@ -318,8 +318,8 @@ def test_paths_that_name_nothing_ingestible(tmp_path: Path) -> None:
     assert errors == [
         f"{tmp_path / 'missing.bag'}: no such file or folder",
         f"{tmp_path / 'notes.txt'}: unknown file type '.txt'; "
-        "expected .bag, .db3, .mcap or .parquet",
-        f"{tmp_path / 'empty_dir'}: no bag or Parquet file in this folder",
+        "expected .bag, .db3, .mcap, .parquet or .csv",
+        f"{tmp_path / 'empty_dir'}: no bag, Parquet or CSV file in this folder",
         f"{tmp_path / '*.mcap'}: the pattern matches no file",
     ]
     with pytest.raises(UnsupportedSourceError, match=r"unknown file type '\.txt'"):
