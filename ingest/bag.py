@@ -39,7 +39,7 @@ from trajcheck.ingest.rawdecode import (
     SensorDecoder,
     decode_string,
 )
-from trajcheck.ingest.recover import RecoveredBag, listed_counts, open_recovered
+from trajcheck.ingest.recover import RecoveredBag, cut_short, listed_counts, open_recovered
 from trajcheck.ingest.sensors import SENSOR_GROUPS, SensorGroup, SensorTrack, sensor_group
 from trajcheck.ingest.sources import ROS1, ROS2_MCAP, Source
 
@@ -155,11 +155,12 @@ class BagRun:
                 reader.close()
 
     def _recovered(self, err: Exception, is1: bool) -> RecoveredBag:
-        """The bag read by a sequential scan (`recover`), for a ROS1 bag or MCAP files that
-        rosbags cannot open (a cut-off file); the open error where recovery is off or finds
-        no complete message."""
+        """The bag read by a sequential scan (`recover`), for a ROS1 bag or an MCAP file cut
+        short (no closing magic) that rosbags cannot open; the open error where recovery is
+        off, does not apply (a bad metadata.yaml, a complete MCAP file) or finds no message."""
         storage = [p for p in self.source.content if p.suffix in (".bag", ".mcap")]
-        if not self.recover or self.source.format not in (ROS1, ROS2_MCAP) or not storage:
+        cut = self.source.format == ROS1 or any(cut_short(p) for p in storage)
+        if not (self.recover and cut and storage and self.source.format in (ROS1, ROS2_MCAP)):
             raise self._fail("cannot open the bag", err) from err
         try:
             reader = open_recovered(storage, ros1=is1, expected=listed_counts(self.source.path))

@@ -41,7 +41,7 @@ RUNS_SCHEMA = pa.schema(
         ("run_key", pa.string()),  # run within a multi-run source (long Parquet), else null
         ("source_path", pa.string()),
         ("source_sha256", pa.string()),
-        ("format", pa.string()),  # ros1 | ros2-sqlite3 | ros2-mcap | parquet-wide | parquet-long
+        ("format", pa.string()),  # ros1, ros2-sqlite3, ros2-mcap, parquet-wide|long, csv-wide|long
         ("robot", pa.string()),  # profile name; "unknown" when no profile matched
         ("behavior", pa.string()),
         ("scenario", pa.string()),

@@ -383,6 +383,20 @@ def open_recovered(
     return RecoveredBag(files, ros1=ros1, expected=expected)
 
 
+def cut_short(path: Path) -> bool:
+    """Whether the MCAP file `path` lacks its closing magic (a file cut short), so that a
+    scan may recover it; a complete file that rosbags refuses is damaged otherwise."""
+    try:
+        with path.open("rb") as fh:
+            size = os.fstat(fh.fileno()).st_size
+            if size < len(MCAP_MAGIC):
+                return True
+            fh.seek(size - len(MCAP_MAGIC))
+            return fh.read() != MCAP_MAGIC
+    except OSError:
+        return False
+
+
 def listed_counts(bag: Path) -> dict[str, int] | None:
     """topic -> message count from a ROS2 bag folder's metadata.yaml (None: none readable)."""
     meta = bag / "metadata.yaml"
