@@ -229,14 +229,15 @@ def _at(cols, row, c, base, kind):  # pragma: no cover - compiled
 
 
 @njit(cache=True)
-def filter_data(Phi, K, Finv, V, kX, Y, cols, x0, A_out):  # pragma: no cover - compiled
+def filter_data(Phi, K, Finv, V, kX, Y, cols, x0, A_out, at, A_at):  # pragma: no cover
     """Forward pass of the data from the reference initial states x0 (n, 1, C).
 
     cols (3, C): column c is channel cols[0, c] of Y, column cols[1, c] of the outputs and
     uses gain set cols[2, c] (a channel may come in several columns, with other gain sets).
     kX: the knot from which V is 0 (`forward_gains`).
     Fills A_out (M, m, *) with the first m components of the predicted states a_k (m = n to
-    keep the smoothed states, 1 when only the residuals are wanted) and returns s (n, C) =
+    keep the smoothed states, 1 when only the residuals are wanted) and, where at (M,) is
+    >= 0 (at may be empty), A_at[at[k]] (S, n, *) with the whole a_k; returns s (n, C) =
     `sum_k V_k v_k / F_k`, which gives the initial state `x0 + beta`, `beta = -Sinv s`. From
     that initial state the innovations are `v_k + V_k^T beta` and the predictions
     `a_k + X_k beta`: the passes are linear in the initial state, so this one pass serves both.
@@ -250,10 +251,15 @@ def filter_data(Phi, K, Finv, V, kX, Y, cols, x0, A_out):  # pragma: no cover - 
     v = np.empty(C)
     fv = np.empty(C)
     base, kind = _switches(cols)
+    some = at.shape[0] > 0
     for k in range(M):
         for i in range(m):
             for c in range(C):
                 A_out[k, i, _at(cols, 1, c, base, kind)] = a[i, 0, c]
+        if some and at[k] >= 0:
+            for i in range(n):
+                for c in range(C):
+                    A_at[at[k], i, _at(cols, 1, c, base, kind)] = a[i, 0, c]
         for c in range(C):
             v[c] = Y[k, _at(cols, 0, c, base, kind)] - a[0, 0, c]
             fv[c] = v[c] * Finv[k, _at(cols, 2, c, base, kind)]
@@ -270,11 +276,12 @@ def filter_data(Phi, K, Finv, V, kX, Y, cols, x0, A_out):  # pragma: no cover - 
 
 
 @njit(cache=True)
-def smooth_data(Phi, gains, W, rho, beta, Y, cols, A, costates):  # pragma: no cover
+def smooth_data(Phi, gains, W, rho, beta, Y, cols, A, costates, at, A_at):  # pragma: no cover
     """Backward pass of the data: returns rss (C,), the weighted residual sum of squares.
 
-    gains: (P, K, Finv, V, X, kX) of `forward_gains`; beta (n, C), cols and A as for
-    `filter_data`.
+    gains: (P, K, Finv, V, X, kX) of `forward_gains`; beta (n, C), cols, A, at and A_at as
+    for `filter_data`; A_at[at[k]] becomes the smoothed state at knot k (the states at a few
+    knots, e.g. a grid, without storing every knot's).
     `r_{k-1} = C^T u_k + Phi_k^T r_k` with the smoothing error
     `u_k = v_k / F_k - K_k^T Phi_k^T r_k`; the residual at knot k is
     `ybar_k - yhat_k = (rho / W_k) u_k`. Unless costates is empty, A (M, n, C) becomes the
@@ -293,6 +300,7 @@ def smooth_data(Phi, gains, W, rho, beta, Y, cols, A, costates):  # pragma: no c
     G = W.shape[1]
     scale = np.empty(G)
     store = costates.shape[0] > 0
+    some = at.shape[0] > 0
     base, kind = _switches(cols)
     for k in range(M - 1, -1, -1):
         if store:
@@ -321,12 +329,22 @@ def smooth_data(Phi, gains, W, rho, beta, Y, cols, A, costates):  # pragma: no c
             r[0, 0, c] += u[c]
             rss[c] += scale[_at(cols, 2, c, base, kind)] * u[c] * u[c]
         if store:
-            for i in range(n):
-                for j in range(n):
-                    for c in range(C):
-                        g = _at(cols, 2, c, base, kind)
-                        d = _at(cols, 1, c, base, kind)
-                        A[k, i, d] += P[k, i, j, g] * r[j, 0, c]
-                        if live:
-                            A[k, i, d] += X[k, i, j, g] * beta[j, c]
+            _smoothed(A[k], k, P, X, r, beta, live, cols, base, kind)
+        if some and at[k] >= 0:
+            _smoothed(A_at[at[k]], k, P, X, r, beta, live, cols, base, kind)
     return rss
+
+
+@njit(inline="always")
+def _smoothed(out, k, P, X, r, beta, live, cols, base, kind):  # pragma: no cover - compiled
+    """out (n, *) holding the predicted state of knot k becomes the smoothed one:
+    `+= P_k r_{k-1} + X_k beta` (X only while `live`), at the output columns of cols."""
+    n, C = r.shape[0], r.shape[2]
+    for i in range(n):
+        for j in range(n):
+            for c in range(C):
+                g = _at(cols, 2, c, base, kind)
+                d = _at(cols, 1, c, base, kind)
+                out[i, d] += P[k, i, j, g] * r[j, 0, c]
+                if live:
+                    out[i, d] += X[k, i, j, g] * beta[j, c]

@@ -29,6 +29,7 @@ import torch
 from trajcheck.model.binning import bin_samples, cell_moments, sum_moments, two_point_knots
 from trajcheck.model.errors import RegistrationError, RegistrationWarning
 from trajcheck.model.spline import SmoothingSpline
+from trajcheck.model.statespace import states_at, transitions
 from trajcheck.model.threads import compute_threads
 from trajcheck.model.validation import check_runs, check_samples, resolve_device
 
@@ -62,6 +63,63 @@ class _Run:
 
 
 @dataclass
+class _LeaveOutBasis:
+    """Every run's samples summed on the union of all knots and a grid (`curve_without`).
+
+    knots: (M,) s; at: (S,) index of the grid's knots; W, S, Y: (M, C) summed weights,
+    weighted values and weighted means over all runs; index[r] (N_r,) run r's knot of each
+    sample, w[r], wy[r] (N_r, C) its weights and weighted values; steps: the transitions.
+    """
+
+    grid: torch.Tensor
+    knots: torch.Tensor
+    at: torch.Tensor
+    W: torch.Tensor
+    S: torch.Tensor
+    Y: torch.Tensor
+    index: list[torch.Tensor]
+    w: list[torch.Tensor]
+    wy: list[torch.Tensor]
+    steps: tuple[torch.Tensor, torch.Tensor]
+
+    @classmethod
+    def build(
+        cls, fit: RunsFit, runs: Sequence[tuple[Any, Any]], grid: torch.Tensor
+    ) -> _LeaveOutBasis:
+        dev, spl = fit.spline.device_, fit.spline
+        data = [_as_run(t, Y, dev, f"runs[{r}]") for r, (t, Y) in enumerate(runs)]
+        pairs = zip(data, fit.offsets_, fit.scales_, strict=True)
+        times = [float(k) * d.t + float(o) for d, o, k in pairs]
+        knots = torch.unique(torch.cat([*times, grid]))
+        index = [torch.searchsorted(knots, s) for s in times]
+        w = [d.w.expand_as(d.Y).contiguous() for d in data]
+        wy = [torch.where(d.w > 0, d.w * d.Y, 0.0) for d in data]
+        shape = (knots.shape[0], data[0].Y.shape[1])
+        W = torch.zeros(shape, dtype=torch.float64, device=dev)
+        S = torch.zeros_like(W)
+        for i, a, b in zip(index, w, wy, strict=True):
+            W.index_add_(0, i, a)
+            S.index_add_(0, i, b)
+        steps = transitions(spl.a_, spl.order, knots[1:] - knots[:-1])
+        at = torch.searchsorted(knots, grid)
+        Y = torch.where(W > 0, S / torch.where(W > 0, W, 1.0), 0.0)
+        return cls(grid, knots, at, W, S, Y, index, w, wy, steps)
+
+    def without(self, r: int) -> tuple[torch.Tensor, torch.Tensor]:
+        """(W, Y) (M, C) of every run but r: summed weights and weighted means (0 where none).
+        Only run r's knots change (O(N_r C) besides two copies)."""
+        i = torch.unique(self.index[r])
+        W = self.W.index_add(0, self.index[r], self.w[r], alpha=-1.0)
+        S = self.S[i].index_add(0, torch.searchsorted(i, self.index[r]), self.wy[r], alpha=-1.0)
+        # Knots of run r alone are exactly 0 (x - x); rounding elsewhere is at 1e-16.
+        Wi = torch.where(W[i] > 1e-12 * self.W[i], W[i], 0.0)
+        W[i] = Wi
+        Y = self.Y.clone()
+        Y[i] = torch.where(Wi > 0, S / torch.where(Wi > 0, Wi, 1.0), 0.0)
+        return W, Y
+
+
+@dataclass
 class RunsFit:
     """Result of `fit_runs`.
 
@@ -87,6 +145,7 @@ class RunsFit:
     change_s_: float = 0.0
     tol_s: float = TOL_S
     clamped_: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=bool))
+    _basis: _LeaveOutBasis | None = field(default=None, repr=False, compare=False)
 
     def report(self) -> dict[str, Any]:
         """The registration in plain JSON types (for fit reports and model files)."""
@@ -131,6 +190,34 @@ class RunsFit:
             method=spl.method,
             device=spl.device_,
         )
+
+    def curve_without(
+        self, runs: Sequence[tuple[Any, Any]], leave_out: int, grid: Any
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """Value and slope of `refit_without(runs, leave_out)` at grid (S,) s (model time):
+        two (S, C) tensors, the same curve to rounding (docs/method.md §2.9).
+
+        What does not depend on the left-out run is built once per grid and kept: every run's
+        samples on the union of all runs' knots and the grid (`_LeaveOutBasis`: per-run summed
+        weights and values, the transitions); a refit then takes run r's sums out (its knots
+        keep weight 0, which leaves the spline of the others as it is) and stores only the
+        grid's states. Falls back to `refit_without` where that does not apply (order 1, a
+        fixed-knot or dense fit).
+        """
+        spl = self.spline
+        if spl.order < 2 or spl.knots is not None or spl.method != "statespace":
+            fit = self.refit_without(runs, leave_out)
+            value, slope = fit.predict_derivatives(grid, (0, 1))
+            return value.reshape(value.shape[0], -1), slope.reshape(slope.shape[0], -1)
+        if not 0 <= leave_out < len(self.offsets_) or len(runs) != len(self.offsets_):
+            self.refit_without(runs, leave_out)  # raises the error refit_without raises
+        g = torch.as_tensor(grid, dtype=torch.float64, device=spl.device_).reshape(-1)
+        basis = self._basis
+        if basis is None or basis.grid.shape != g.shape or not bool((basis.grid == g).all()):
+            basis = self._basis = _LeaveOutBasis.build(self, runs, g)
+        W, Y = basis.without(leave_out)
+        states = states_at(basis.knots, W, Y, spl.rho_, spl.order, spl.a_, basis.at, basis.steps)
+        return states[:, 0], states[:, 1]
 
     def register(self, t: Any, Y: Any) -> tuple[float, float]:
         """Register a new run (t (N,) s, Y (N,) or (N, C), NaN = missing) against the model.

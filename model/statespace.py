@@ -144,8 +144,15 @@ def weight_groups(W: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     return unique.T, inverse
 
 
-def _problem(knots: torch.Tensor, W: torch.Tensor, Y: torch.Tensor, A: torch.Tensor | None, n: int):
-    Phi, Q = transitions(A, n, knots[1:] - knots[:-1])
+def _problem(
+    knots: torch.Tensor,
+    W: torch.Tensor,
+    Y: torch.Tensor,
+    A: torch.Tensor | None,
+    n: int,
+    steps: tuple[torch.Tensor, torch.Tensor] | None = None,
+):
+    Phi, Q = transitions(A, n, knots[1:] - knots[:-1]) if steps is None else steps
     groups, group = weight_groups(W)
     Yn = np.ascontiguousarray(Y.cpu().numpy())
     group_np = group.cpu().numpy()
@@ -202,30 +209,35 @@ def _smooth(
     g_of: np.ndarray,
     out: tuple[np.ndarray, np.ndarray] | None,
     dest: np.ndarray | None = None,
+    at: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> np.ndarray:
     """Data passes of columns (Cs,): channel channels[c] with gain set g_of[c] (a channel may
     come several times). Returns rss (Cs,). out: (states, costates) (M, n, *) to fill at
-    columns dest (Cs,), or None for the residuals only.
+    columns dest (Cs,), or None for the residuals only. at: (index (M,), states (S, n, *)):
+    the smoothed states of the knots with index >= 0 go to states[index] at columns dest.
 
     One filter pass from the reference state gives the generalised least-squares initial
     state; the smoother pass applies it (the passes are linear in the initial state).
     """
     M, C, n = prob.Y.shape[0], channels.shape[0], prob.n
     if out is None:
-        where = np.arange(C)
-        states, costates = prob.arena.take("A", (M, 1, C)), np.empty((0, n, C))
+        # The predicted first states, at the output columns of `at` where given.
+        where = np.arange(C) if at is None else dest
+        width = C if at is None else at[1].shape[2]
+        states, costates = prob.arena.take("A", (M, 1, width)), np.empty((0, n, C))
     else:
         where = dest
         states, costates = out
+    index, chosen = (np.empty(0, np.int64), np.empty((0, n, C))) if at is None else at
     cols = np.ascontiguousarray(np.stack([channels, where, g_of]).astype(np.int64))
     ref = np.ascontiguousarray(prob.ref[:, :, channels])
     s = kalman.filter_data(
-        prob.Phi, gains.K, gains.Finv, gains.V, gains.kX, prob.Y, cols, ref, states
+        prob.Phi, gains.K, gains.Finv, gains.V, gains.kX, prob.Y, cols, ref, states, index, chosen
     )
     beta = -np.einsum("ijc,jc->ic", gains.Sinv[:, :, g_of], s)
     packed = (gains.P, gains.K, gains.Finv, gains.V, gains.X, gains.kX)
     return kalman.smooth_data(
-        prob.Phi, packed, gains.W, gains.rho, beta, prob.Y, cols, states, costates
+        prob.Phi, packed, gains.W, gains.rho, beta, prob.Y, cols, states, costates, index, chosen
     )
 
 
@@ -530,3 +542,37 @@ def gcv_at(
     )
     _, _, gcv = _solve_fixed(prob, rho.cpu().numpy().astype(np.float64), np_stats)
     return torch.as_tensor(gcv, device=Y.device)
+
+
+def states_at(
+    knots: torch.Tensor,
+    W: torch.Tensor,
+    Y: torch.Tensor,
+    rho: torch.Tensor,
+    n: int,
+    A: torch.Tensor | None,
+    where: torch.Tensor,
+    steps: tuple[torch.Tensor, torch.Tensor] | None = None,
+) -> torch.Tensor:
+    """The exact spline's states (value and first n-1 derivatives) at some of its knots only.
+
+    Arguments as `solve_statespace` with a fixed rho (C,); where: (S,) long, indices of the
+    knots wanted (zero-weight knots are fine: put the times you want among the knots). The
+    same passes, but only S states are stored (no costates): for a curve read on a grid.
+    steps: `transitions(A, n, diff(knots))` where the caller has them (several fits on the
+    same knots). Returns (S, n, C) on Y's device.
+    """
+    prob = _problem(knots, W, Y, A, n, steps)
+    rho_np = rho.cpu().numpy().astype(np.float64)
+    C = prob.Y.shape[1]
+    keys = np.stack([prob.group.astype(np.float64), rho_np], axis=1)
+    sets, g_of = np.unique(keys, axis=0, return_inverse=True)
+    g_of = g_of.reshape(-1)
+    index = np.full(prob.Y.shape[0], -1, dtype=np.int64)
+    index[where.cpu().numpy()] = np.arange(where.shape[0])
+    out = np.zeros((where.shape[0], n, C))
+    for part in _chunks(prob, sets.shape[0]):
+        gains = _gains(prob, sets[part, 0].astype(np.int64), sets[part, 1])
+        mine = np.nonzero((g_of >= part.start) & (g_of < part.stop))[0]
+        _smooth(prob, gains, mine, g_of[mine] - part.start, None, mine, (index, out))
+    return torch.as_tensor(out, device=Y.device)

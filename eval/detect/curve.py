@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import torch
 
-__all__ = ["GridCurve", "horner", "piece", "sample_curve"]
+__all__ = ["GridCurve", "curve_grid", "horner", "piece", "sample_curve", "standardised_curve"]
 
 
 @dataclass(frozen=True)
@@ -76,6 +76,30 @@ def horner(
     return r, dr / h, ddr / (h * h)
 
 
+def curve_grid(s_start: float, s_end: float, h: float) -> torch.Tensor:
+    """The nodes of a stored curve over [s_start, s_end] (seconds) at spacing h: (K,) s."""
+    K = max(round((s_end - s_start) / h) + 1, 2)
+    return s_start + h * torch.arange(K, dtype=torch.float64)
+
+
+def standardised_curve(
+    s0: float,
+    h: float,
+    value: torch.Tensor,
+    slope: torch.Tensor,
+    *,
+    mean: torch.Tensor,
+    scale: torch.Tensor,
+) -> GridCurve:
+    """A `GridCurve` (first node s0, spacing h, seconds) from raw values and slopes (K, C) at
+    the nodes `curve_grid` gave; mean, scale (C,): value -> (value - mean) / scale."""
+    value = torch.as_tensor(value, dtype=torch.float64)
+    K = value.shape[0]
+    value = value.reshape(K, -1).cpu()
+    slope = torch.as_tensor(slope, dtype=torch.float64).reshape(K, -1).cpu()
+    return GridCurve(float(s0), float(h), (value - mean.cpu()) / scale.cpu(), slope / scale.cpu())
+
+
 def sample_curve(
     predict: object,
     s_start: float,
@@ -91,16 +115,11 @@ def sample_curve(
     s_start, s_end: model-time span, seconds. h: node spacing, seconds.
     mean, scale: (C,) per-channel standardisation, value -> (value - mean) / scale.
     """
-    K = max(round((s_end - s_start) / h) + 1, 2)
-    grid = s_start + h * torch.arange(K, dtype=torch.float64)
+    grid = curve_grid(s_start, s_end, h)
     both = getattr(predict, "predict_derivatives", None)
     if both is not None:  # one search per node for both
-        value, slope = (torch.as_tensor(x, dtype=torch.float64) for x in both(grid, (0, 1)))
+        value, slope = both(grid, (0, 1))
     else:
-        value = torch.as_tensor(predict.predict(grid, derivative=0), dtype=torch.float64)  # type: ignore[attr-defined]
-        slope = torch.as_tensor(predict.predict(grid, derivative=1), dtype=torch.float64)  # type: ignore[attr-defined]
-    value = value.reshape(K, -1).cpu()
-    slope = slope.reshape(K, -1).cpu()
-    return GridCurve(
-        float(s_start), float(h), (value - mean.cpu()) / scale.cpu(), slope / scale.cpu()
-    )
+        value = predict.predict(grid, derivative=0)  # type: ignore[attr-defined]
+        slope = predict.predict(grid, derivative=1)  # type: ignore[attr-defined]
+    return standardised_curve(s_start, h, value, slope, mean=mean, scale=scale)

@@ -38,7 +38,7 @@ from trajcheck.eval.detect.calibration import (
     run_mean_statistic,
     run_statistic,
 )
-from trajcheck.eval.detect.curve import GridCurve, sample_curve
+from trajcheck.eval.detect.curve import GridCurve, curve_grid, sample_curve, standardised_curve
 from trajcheck.eval.detect.groups import channel_groups, is_channel
 from trajcheck.eval.detect.local_stats import (
     TAIL_KNOTS,
@@ -527,13 +527,18 @@ class Detector(OutlierMethods):
         statistics alone (their cell sums), taken about that curve (`_curve_shift`)."""
         lo, hi = self.support_
         full = getattr(self, "_runs_fit", None)
-        if hasattr(full, "refit_without"):
+        if hasattr(full, "curve_without"):
             # Exact for the other runs, on the full model's time axis: their registration and
-            # the per-channel rho are the full fit's (`RunsFit.refit_without`, §2.9).
-            spline: Any = full.refit_without(data, r)
+            # the per-channel rho are the full fit's (`RunsFit.curve_without`, §2.9), read
+            # straight on the curve's nodes.
+            grid = curve_grid(lo, hi, self.curve_dt)
+            value, slope = full.curve_without(data, r, grid)
+            curve = standardised_curve(
+                lo, self.curve_dt, value, slope, mean=self.mean_, scale=self.scale_
+            )
         else:  # a custom fitter: refit with its own registration, mapped onto this axis
             spline = self._mapped_refit(r, data, offsets, scales)
-        curve = sample_curve(spline, lo, hi, self.curve_dt, mean=self.mean_, scale=self.scale_)
+            curve = sample_curve(spline, lo, hi, self.curve_dt, mean=self.mean_, scale=self.scale_)
         stats = self._local_stats(sums, r, self._curve_shift(curve, sums))
         return self._scoring_model(curve, stats)
 

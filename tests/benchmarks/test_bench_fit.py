@@ -5,10 +5,12 @@ about 1.5 min, or TRAJCHECK_BENCH_FIT_LAKE=/path/lake with scenario=normal runs)
 process, after a warm-up fit on short runs (numba's compiled loops load once):
 
 - the peer: `scipy.interpolate.make_smoothing_spline` over every channel at once on the pooled
-  samples (standardised, times at least 10 us apart as scipy needs), fixed lam, best of 3;
+  samples (standardised; samples at one time merged into one of weight = their count, as
+  trajcheck's knots do; then times at least 10 us apart, as scipy needs), fixed lam, best of 3;
 - `fit_lake` (what `trajcheck fit` runs): registration, the exact per-channel-GCV fit, the
-  residual statistics and the ten leave-one-run-out refits and scorings, best of 2; its model
-  part (`fit_runs` and the refits) is timed inside the same calls;
+  residual statistics and the ten leave-one-run-out refits and scorings, best of 2
+  (TRAJCHECK_BENCH_FIT_REPEAT); its model
+  part (`fit_runs` and the refits, `RunsFit.curve_without`) is timed inside the same calls;
 - peak resident memory of the process (goal < 2 GB);
 - with TRAJCHECK_BENCH_FIT_BINNED=1 (default), the same fit with knots="auto" (binned cells,
   the detector's previous default): the largest curve difference in standardised units and
@@ -48,8 +50,9 @@ def _lake(tmp: Path) -> Path:
     return tmp / "lake"
 
 
-def _pooled(lake: Path) -> tuple[np.ndarray, np.ndarray, list[int]]:
-    """Every channel's samples of every run, pooled and standardised, 10 us apart."""
+def _pooled(lake: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[int]]:
+    """Every channel's samples of every run, pooled and standardised: (t, Y, weights, run
+    sizes); samples at the same time merged (weight = count), then kept 10 us apart."""
     from trajcheck.eval.detect.groups import is_channel
     from trajcheck.eval.engines.local import as_lake, select_runs
 
@@ -62,22 +65,24 @@ def _pooled(lake: Path) -> tuple[np.ndarray, np.ndarray, list[int]]:
         ys.append(df[channels].to_numpy(dtype=np.float64, na_value=np.nan))
         sizes.append(len(df))
     t, Y = np.concatenate(ts), np.concatenate(ys)
-    order = np.argsort(t, kind="stable")
-    t, Y = t[order], Y[order]
-    keep = np.concatenate([[True], np.diff(t) >= 1e-5])
-    t, Y = t[keep], Y[keep]
     Y = np.where(np.isnan(Y), np.nanmean(Y, 0), Y)
     sd = Y.std(0)
-    return t, np.ascontiguousarray((Y - Y.mean(0)) / np.where(sd > 0, sd, 1.0)), sizes
+    Y = (Y - Y.mean(0)) / np.where(sd > 0, sd, 1.0)
+    t, inverse, w = np.unique(t, return_inverse=True, return_counts=True)
+    sums = np.zeros((t.shape[0], Y.shape[1]))
+    np.add.at(sums, inverse.reshape(-1), Y)
+    Y = sums / w[:, None]
+    keep = np.concatenate([[True], np.diff(t) >= 1e-5])
+    return t[keep], np.ascontiguousarray(Y[keep]), w[keep].astype(np.float64), sizes
 
 
 @contextmanager
 def _timed(totals: dict[str, float]):
-    """Time fit_runs and RunsFit.refit_without inside the fit (summed into totals)."""
+    """Time fit_runs and the leave-one-out curves (RunsFit.curve_without) inside the fit."""
     import trajcheck.model as model
     from trajcheck.model.registration import RunsFit
 
-    fit_runs, refit = model.fit_runs, RunsFit.refit_without
+    fit_runs, refit = model.fit_runs, RunsFit.curve_without
 
     def timed(fn, key):
         def inner(*args, **kwargs):
@@ -90,11 +95,11 @@ def _timed(totals: dict[str, float]):
         return inner
 
     model.fit_runs = timed(fit_runs, "fit_runs")
-    RunsFit.refit_without = timed(refit, "refits")
+    RunsFit.curve_without = timed(refit, "refits")
     try:
         yield
     finally:
-        model.fit_runs, RunsFit.refit_without = fit_runs, refit
+        model.fit_runs, RunsFit.curve_without = fit_runs, refit
 
 
 def _fit(lake: Path, **params):
@@ -108,19 +113,20 @@ def _fit(lake: Path, **params):
 
 def test_bench_fit_vs_scipy(tmp_path: Path) -> None:
     lake = _lake(tmp_path)
-    t, Y, sizes = _pooled(lake)
+    t, Y, w, sizes = _pooled(lake)
     from trajcheck.model import SmoothingSpline
 
     SmoothingSpline(rho="auto", device="cpu").fit(t[:300], Y[:300])  # compiled loops load once
     print(f"\n{len(sizes)} runs ({min(sizes)}-{max(sizes)} samples), {Y.shape[1]} channels, "
-          f"{t.shape[0]} pooled samples; load {os.getloadavg()[0]:.1f}")  # fmt: skip
+          f"{t.shape[0]} distinct pooled times ({int(w.sum())} samples), "
+          f"load {os.getloadavg()[0]:.1f}")  # fmt: skip
     scipy_s = np.inf
     for _ in range(3):
         start = time.perf_counter()
-        make_smoothing_spline(t, Y, lam=3e-4)
+        make_smoothing_spline(t, Y, w=w, lam=3e-4)
         scipy_s = min(scipy_s, time.perf_counter() - start)
     best: dict[str, float] | None = None
-    for _ in range(2):
+    for _ in range(int(os.environ.get("TRAJCHECK_BENCH_FIT_REPEAT", "2"))):
         det, totals = _fit(lake)
         if best is None or totals["fit"] < best["fit"]:
             best = totals
@@ -132,7 +138,8 @@ def test_bench_fit_vs_scipy(tmp_path: Path) -> None:
         f"trajcheck fit (exact, LOO included): {best['fit']:.1f} s = "
         f"{best['fit'] / scipy_s:.1f}x scipy (goal <= 10x); model part {model_s:.1f} s = "
         f"{model_s / scipy_s:.1f}x (fit_runs {best.get('fit_runs', 0):.1f} s, 10 refits "
-        f"{best.get('refits', 0):.1f} s); registration {reg}"
+        f"{best.get('refits', 0):.1f} s); the rest (projection, residual statistics, the "
+        f"leave-one-out scoring) {best['fit'] - model_s:.1f} s; registration {reg}"
     )
     rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     print(f"peak RSS of the process: {rss:.0f} MB (goal < 2048 MB)")

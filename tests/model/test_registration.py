@@ -196,3 +196,21 @@ def test_registration_converges_to_its_tolerance_or_says_so() -> None:
     assert once.rounds_ == 1
     assert once.report()["converged"] is False
     assert once.report()["change_s"] > 1e-12
+
+
+@pytest.mark.parametrize("order", [2, 3])
+def test_curve_without_a_run_is_the_refit_read_on_a_grid(order: int) -> None:
+    # The detector's leave-one-out curves: the grid joins the knots with zero weight and only
+    # its states are stored; the same curve as refit_without's spline, value and slope.
+    data = make_runs(5, n_channels=3, rates_hz=(200.0, 500.0), seed=13)
+    runs = [(t, Y.copy()) for t, Y in data.runs]
+    runs[1][1][100:400, 2] = np.nan  # a channel with its own gap: a weight group of its own
+    full = fit_runs(runs, order=order, knots=None, device="cpu")
+    grid = np.linspace(-0.5, 10.5, 2001)  # beyond the data too
+    for r in (0, 3):
+        value, slope = full.curve_without(runs, r, grid)
+        spline = full.refit_without(runs, r)
+        for k, got in ((0, value), (1, slope)):
+            want = spline.predict(grid, k).numpy()
+            err = np.abs(got.numpy() - want).max(0) / np.abs(want).max(0)
+            assert err.max() < 1e-10, (r, k, err)
