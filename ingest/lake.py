@@ -94,6 +94,13 @@ class Lake:
 
         columns: channel columns to read (run_id, t_ns and t always come); None = all.
         """
+        df = self.read_run_table(run_id, columns).to_pandas()
+        df.insert(0, "run_id", pd.Categorical.from_codes(np.zeros(len(df), np.int8), [run_id]))
+        return df
+
+    def read_run_table(self, run_id: str, columns: Sequence[str] | None = None) -> pa.Table:
+        """`read_run` as an Arrow table without run_id (no pandas on the way: what the scoring
+        engine reads): t_ns, t, channels, sorted by t (stable)."""
         self._check(run_id)
         cols = (
             None
@@ -101,9 +108,10 @@ class Lake:
             else ["t_ns", "t", *(c for c in columns if c not in ("t_ns", "t", "run_id"))]
         )
         table = self._read_parts(run_id, cols)
-        df = table.to_pandas().sort_values("t", kind="stable", ignore_index=True)
-        df.insert(0, "run_id", pd.Categorical.from_codes(np.zeros(len(df), np.int8), [run_id]))
-        return df
+        t = table.column("t").to_numpy()
+        if len(t) > 1 and not (t[1:] >= t[:-1]).all():
+            table = table.take(np.argsort(t, kind="stable"))
+        return table
 
     def _read_parts(self, run_id: str, cols: list[str] | None) -> pa.Table:
         """A committed run's part files, from samples/ or, just after its commit (or after an

@@ -15,10 +15,12 @@ import torch
 
 from trajcheck.eval.detect.curve import GridCurve
 
-__all__ = ["register_offset"]
+__all__ = ["REGISTER_COARSE_S", "REGISTER_FINE_S", "REGISTER_SUBSAMPLE", "register_offset"]
 
 #: Samples used for registration (spread evenly over the run); enough to pin the offset.
-_SUBSAMPLE = 400
+REGISTER_SUBSAMPLE = 400
+#: Steps of the coarse and the fine scan of offsets, seconds.
+REGISTER_COARSE_S, REGISTER_FINE_S = 0.01, 0.0005
 
 
 def _cost(
@@ -62,8 +64,8 @@ def register_offset(
     *,
     max_offset_s: float,
     support: tuple[float, float],
-    coarse_s: float = 0.01,
-    fine_s: float = 0.0005,
+    coarse_s: float = REGISTER_COARSE_S,
+    fine_s: float = REGISTER_FINE_S,
 ) -> float:
     """Offset o (seconds) such that model time = t + o.
 
@@ -74,7 +76,7 @@ def register_offset(
     N = t.shape[0]
     if N == 0:
         return 0.0
-    pick = torch.linspace(0, N - 1, min(N, _SUBSAMPLE), device=t.device).round().long()
+    pick = torch.linspace(0, N - 1, min(N, REGISTER_SUBSAMPLE), device=t.device).round().long()
     ts, zs = t[pick], z[pick]
     n_coarse = round(2 * max_offset_s / coarse_s) + 1
     coarse = torch.linspace(-max_offset_s, max_offset_s, n_coarse, dtype=torch.float64).to(t)

@@ -17,12 +17,19 @@ import numpy as np
 import pandas as pd
 import torch
 
-from trajcheck.eval.detect.alignment import register_offset
+from trajcheck.eval.detect.alignment import (
+    REGISTER_COARSE_S,
+    REGISTER_FINE_S,
+    REGISTER_SUBSAMPLE,
+)
 from trajcheck.eval.detect.calibration import first_alarm, run_mean_statistic, run_statistic
 from trajcheck.eval.detect.curve import GridCurve
+from trajcheck.eval.detect.kernel import register_cost, score_samples
 from trajcheck.eval.detect.labels import LABELS, missing_channels, run_verdict, verdict_reason
-from trajcheck.eval.detect.local_stats import LocalStats, calibrated_score, predictive_score
-from trajcheck.eval.detect.projection import GroupedCurve, group_curve, project
+from trajcheck.eval.detect.local_stats import TAIL_KNOTS, LocalStats
+from trajcheck.eval.detect.projection import GroupedCurve, group_curve
+from trajcheck.eval.detect.tails import node_rows, tail_table
+from trajcheck.eval.detect.torch_scoring import GroupScores, group_scores
 from trajcheck.eval.errors import MissingChannelsError
 from trajcheck.model.threads import compute_threads
 
@@ -33,8 +40,10 @@ __all__ = [
     "LABELS",
     "RunScores",
     "ScoringModel",
+    "kernel_scores",
     "score_frame",
     "score_run",
+    "score_run_arrays",
 ]
 
 
@@ -78,16 +87,76 @@ class ScoringModel:
             self.curve.s0, self.curve.h, self.curve.value[:, rc], self.curve.slope[:, rc]
         )
         object.__setattr__(self, "register_curve", sub)
+        object.__setattr__(self, "_kernel", None)
+
+    def kernel_arrays(self) -> dict[str, np.ndarray]:
+        """The model as contiguous numpy arrays for `kernel.score_samples` (CPU; built once)."""
+        if self._kernel is None:
+            object.__setattr__(self, "_kernel", _kernel_arrays(self))
+        return self._kernel  # type: ignore[return-value]
 
     def to(self, device: torch.device | str | None) -> ScoringModel:
         """The same model on `device`."""
-        fields = {k: v for k, v in self.__dict__.items() if k not in ("grouped", "register_curve")}
+        derived = ("grouped", "register_curve", "_kernel")
+        fields = {k: v for k, v in self.__dict__.items() if k not in derived}
         fields["curve"] = self.curve.to(device)
         if self.stats is not None:
             fields["stats"] = self.stats.to(device)
         for name in ("columns", "mask", "c", "mean", "scale", "register_columns", "quantile"):
             fields[name] = fields[name].to(device)
         return ScoringModel(**fields)
+
+
+def _kernel_arrays(model: ScoringModel) -> dict[str, np.ndarray]:
+    """ScoringModel -> `kernel.score_samples`' arrays (float64 / int64 / bool, C order)."""
+    st, gc = model.stats, model.grouped
+    G, d = gc.shape
+    K = gc.n_nodes
+
+    def a(x: torch.Tensor, dtype: type = np.float64) -> np.ndarray:
+        return np.ascontiguousarray(x.detach().cpu().numpy(), dtype=dtype)
+
+    J = model.n_grid
+    offsets = torch.linspace(-model.window_s, model.window_s, J, dtype=torch.float64)
+    return {
+        "columns": a(model.columns, np.int64),
+        "real": a(model.mask, np.bool_),
+        "c2": a((model.c**2).to(torch.float64)),
+        "offsets": a(offsets),
+        "nodes": a(gc.nodes).reshape(K, G, d),
+        "coef": a(gc.coef).reshape(K - 1, G, d, 4),
+        "mean": a(st.mean),
+        "precision": a(st.precision),
+        "cov": a(st.cov),
+        "n_runs": a(st.n_runs, np.int64),
+        "dof": a(st.dof),
+        "dof_channel": a(st.dof_channel),
+        "tail": a(st.tail),
+        "neg_lk": np.ascontiguousarray(-np.log(TAIL_KNOTS)),
+        "reg_value": a(model.register_curve.value),
+        "reg_coef": a(model.register_curve.coefficients()),
+        **_table_rows(a(st.dof), a(st.dof_channel), a(model.mask, np.bool_)),
+    }
+
+
+def _table_rows(
+    dof: np.ndarray, dof_channel: np.ndarray, real: np.ndarray
+) -> dict[str, np.ndarray]:
+    """Each statistics node's tail-table rows (`tails.node_rows`): of its group's law with every
+    member present (m = dof - d_g + 1) and of each channel's own (m = dof_channel)."""
+    table = tail_table()
+    n_mu = table.values.shape[1]
+    Ks, G, d = dof_channel.shape
+    rows_g = np.empty((Ks, G), np.int64)
+    w_g = np.empty((Ks, G, 4))
+    for g in range(G):
+        k = int(real[g].sum())
+        rows_g[:, g], w_g[:, g] = node_rows(
+            np.ascontiguousarray(dof[:, g] - k + 1), k, table.lam0, n_mu
+        )
+    rows_c, w_c = node_rows(dof_channel.ravel(), 1, table.lam0, n_mu)
+    return {"rows_g": rows_g, "w_g": w_g, "rows_c": rows_c.reshape(Ks, G, d),
+            "w_c": w_c.reshape(Ks, G, d, 4)}  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -115,36 +184,31 @@ class RunScores:
     run_group: int
 
 
-def score_run(model: ScoringModel, t: torch.Tensor, y: torch.Tensor) -> RunScores:
-    """Score one run. t: (N,) seconds, sorted; y: (N, C) raw channel values, NaN = missing."""
+def score_run(
+    model: ScoringModel, t: torch.Tensor, y: torch.Tensor, *, path: str = "auto"
+) -> RunScores:
+    """Score one run. t: (N,) seconds, sorted; y: (N, C) raw channel values, NaN = missing.
+
+    path: "kernel" (the fused CPU kernel, `kernel.score_samples`), "torch" (whole-run tensors
+    with the tail table, on the model's device: CUDA's path), "reference" (the torch path with
+    scipy's tail probabilities: the oracle the others are tested against), or "auto" (the
+    kernel on CPU, torch elsewhere).
+    """
+    if path == "auto":
+        path = "kernel" if model.mean.device.type == "cpu" else "torch"
     z = (y - model.mean) / model.scale
-    offset, tm, s, e = _align_and_project(model, t, z)
-    N, G, _ = e.shape
-    st = model.stats
-    node, inside = st.node(s)  # (N, G)
-    g_idx = torch.arange(G, device=s.device)[None, :].expand(N, G)
-    mean = st.mean[node, g_idx]  # (N, G, d)
-    u = e - mean
-    present = ~torch.isnan(u)
-    n_present = present.sum(-1)
-    d2 = _mahalanobis(st, node, g_idx, u, present, n_present)
-    n_runs = st.n_runs[node, g_idx]
-    known = _known(model, tm, inside, n_runs, n_present, g_idx)
-    # The tail probabilities are computed on the CPU (scipy), the same on every device.
-    known_np = known.cpu().numpy()
-    dof_np = st.dof[node, g_idx].cpu().numpy()  # effective degrees of freedom (§5.5)
-    ratio_np = predictive_score(
-        np.where(known_np, d2.cpu().numpy(), np.nan), dof_np, n_present.cpu().numpy(), model.beta
-    )
-    ratio_np = calibrated_score(ratio_np, st.tail.cpu().numpy(), model.beta)  # §5.5 tail
-    channel_excess = _channel_excess(model, node, g_idx, u, known_np)
+    if path == "kernel":
+        offset, tm, ratio_np, channel_excess = kernel_scores(model, t, z)
+    else:
+        tails = "scipy" if path == "reference" else "table"
+        offset, tm, ratio_np, channel_excess = group_scores(model, t, z, tails=tails)
     score, label, group_label = _labels(ratio_np)
     t_np = t.cpu().numpy()
     stat = run_statistic(t_np, ratio_np, window_s=model.smooth_s, cap=model.cap)
     stat_run, run_group = run_mean_statistic(ratio_np, cap=model.cap)
     return RunScores(
         offset_s=offset,
-        s_model=tm.cpu().numpy(),
+        s_model=tm,
         group_score=ratio_np,
         score=score,
         label=label,
@@ -157,107 +221,60 @@ def score_run(model: ScoringModel, t: torch.Tensor, y: torch.Tensor) -> RunScore
     )
 
 
-def _align_and_project(
-    model: ScoringModel, t: torch.Tensor, z: torch.Tensor
-) -> tuple[float, torch.Tensor, torch.Tensor, torch.Tensor]:
-    """Register the run, then project every group (docs/method.md §5.7, §5.3).
-
-    z: (N, C) standardised values. Returns (offset seconds, tm (N,) model time = t + offset,
-    s (N, G) projected model time, e (N, G, d) residual about the curve).
-    """
-    offset = register_offset(
-        model.register_curve,
-        t,
-        z[:, model.register_columns],
-        max_offset_s=model.max_offset_s,
-        support=model.support,
-    )
-    tm = t + offset
-    s, e = project(
-        model.grouped,
-        tm,
-        z,
-        columns=model.columns,
-        c=model.c,
-        window_s=model.window_s,
-        support=model.support,
-        n_grid=model.n_grid,
-    )
-    return offset, tm, s, e
+def kernel_scores(model: ScoringModel, t: torch.Tensor, z: torch.Tensor) -> GroupScores:
+    """`torch_scoring.group_scores` by the fused CPU kernel: registration (torch, on a
+    subsample), then one `kernel.score_samples` pass. t: (N,) seconds; z: (N, C)
+    standardised values on the CPU."""
+    k = model.kernel_arrays()
+    offset = _register(model, k, t, z)
+    tm = (t + offset).numpy()
+    N, C = z.shape
+    ratio = np.empty((N, k["columns"].shape[0]))
+    excess = np.empty((N, C))
+    table = tail_table()
+    zc = np.ascontiguousarray(z.numpy())  # a sample's channels side by side: one cache line
+    score_samples(
+        tm, zc, k["columns"], k["real"], k["c2"], k["offsets"], model.window_s,
+        model.support[0], model.support[1], model.curve.s0, model.curve.h, k["nodes"],
+        k["coef"], model.stats.s0, model.stats.h, k["mean"], k["precision"], k["cov"],
+        k["n_runs"], k["dof"], k["dof_channel"], int(model.min_runs), k["tail"], k["neg_lk"],
+        float(np.log(model.beta)), _NEWTON_STEPS, table.lam0, table.values, k["rows_g"],
+        k["w_g"], k["rows_c"], k["w_c"], ratio, excess,
+    )  # fmt: skip
+    return offset, tm, ratio, excess
 
 
-def _mahalanobis(
-    st: LocalStats,
-    node: torch.Tensor,
-    g_idx: torch.Tensor,
-    u: torch.Tensor,
-    present: torch.Tensor,
-    n_present: torch.Tensor,
-) -> torch.Tensor:
-    """(N, G) squared Mahalanobis distance of the residual u (N, G, d) about the local mean at
-    each sample's statistics node, over the present channels only (docs/method.md §5.5)."""
-    d = u.shape[-1]
-    u0 = torch.where(present, u, torch.zeros_like(u))
-    full = n_present == d
-    d2 = torch.einsum("ngi,ngij,ngj->ng", u0, st.precision[node, g_idx], u0)
-    partial = (~full) & (n_present > 0)
-    if partial.any():
-        # Missing channels: decouple them (unit variance, no covariance) and zero their
-        # residual, which is exactly the Mahalanobis distance of the present sub-vector.
-        cov = st.cov[node[partial], g_idx[partial]]
-        keep = present[partial]
-        pair = keep[:, :, None] & keep[:, None, :]
-        eye = torch.eye(d, dtype=cov.dtype, device=cov.device).expand_as(cov)
-        cov = torch.where(pair, cov, eye)
-        sol = torch.linalg.solve(cov, u0[partial][..., None])[..., 0]
-        d2[partial] = (u0[partial] * sol).sum(-1)
-    return d2
+def _register(
+    model: ScoringModel, k: dict[str, np.ndarray], t: torch.Tensor, z: torch.Tensor
+) -> float:
+    """`alignment.register_offset` with the cost loops of `kernel.register_cost` (the same
+    subsample, candidates and rule: offset seconds, model time = t + offset)."""
+    N = t.shape[0]
+    if N == 0:
+        return 0.0
+    pick = torch.linspace(0, N - 1, min(N, REGISTER_SUBSAMPLE)).round().long()
+    ts = np.ascontiguousarray(t[pick].numpy())
+    zs = np.ascontiguousarray(z[pick][:, model.register_columns].numpy())
+    lo, hi = model.support
+    rc = model.register_curve
+    coarse_s, fine_s, max_s = REGISTER_COARSE_S, REGISTER_FINE_S, model.max_offset_s
+    n_coarse = round(2 * max_s / coarse_s) + 1
+    coarse = torch.linspace(-max_s, max_s, n_coarse, dtype=torch.float64).numpy()
+    cost = np.empty(n_coarse)
+    register_cost(ts, zs, coarse, k["reg_value"], k["reg_coef"], rc.s0, rc.h, lo, hi, True, cost)
+    if not np.isfinite(cost).any():
+        return 0.0
+    best = float(coarse[int(np.argmin(cost))])
+    n_fine = round(2 * coarse_s / fine_s) + 1
+    fine = best + torch.linspace(-coarse_s, coarse_s, n_fine, dtype=torch.float64)
+    fine = fine.clamp(-max_s, max_s).numpy()
+    cost = np.empty(n_fine)
+    register_cost(ts, zs, fine, k["reg_value"], k["reg_coef"], rc.s0, rc.h, lo, hi, False, cost)
+    return float(fine[int(np.argmin(cost))])
 
 
-def _known(
-    model: ScoringModel,
-    tm: torch.Tensor,
-    inside: torch.Tensor,
-    n_runs: torch.Tensor,
-    n_present: torch.Tensor,
-    g_idx: torch.Tensor,
-) -> torch.Tensor:
-    """(N, G) True where a (sample, group) can be judged (docs/method.md §5.6): the projected
-    and the registered time on the statistics grid, a channel present, enough runs at both."""
-    N, G = n_runs.shape
-    st = model.stats
-    node_t, inside_t = st.node(tm[:, None].expand(N, G))
-    n_runs_t = st.n_runs[node_t, g_idx]
-    return (
-        inside
-        & inside_t
-        & (n_present > 0)
-        & (n_runs >= model.min_runs)
-        & (n_runs_t >= model.min_runs)
-        & (n_runs > n_present)
-    )
-
-
-def _channel_excess(
-    model: ScoringModel,
-    node: torch.Tensor,
-    g_idx: torch.Tensor,
-    u: torch.Tensor,
-    known_np: np.ndarray,
-) -> np.ndarray:
-    """(N, C) each channel's own predictive score (d = 1) where its group is known; NaN else."""
-    st = model.stats
-    sd = torch.diagonal(st.cov[node, g_idx], dim1=-2, dim2=-1).sqrt()
-    zc = (u / sd).cpu().numpy()
-    dof = st.dof_channel[node, g_idx].cpu().numpy()  # (N, G, d), docs/method.md §7
-    excess = predictive_score(
-        np.where(known_np[..., None], zc * zc, np.nan), dof, np.ones_like(dof), model.beta
-    )
-    C = model.mean.shape[0]
-    channel_excess = np.full((u.shape[0], C), np.nan)
-    mask_np = model.mask.cpu().numpy()
-    channel_excess[:, model.columns.cpu().numpy()[mask_np]] = excess[:, mask_np]
-    return channel_excess
+#: Newton steps of the projection (`projection.project`'s default).
+_NEWTON_STEPS = 3
 
 
 def _labels(ratio: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -290,7 +307,6 @@ def _attribution(
     return [channels[i] for i in order[:top] if contrib[i] > 0], contrib
 
 
-@compute_threads()
 def score_frame(
     detector: Detector, df: pd.DataFrame, *, top: int = 3
 ) -> tuple[pd.DataFrame, pd.DataFrame]:
@@ -299,7 +315,8 @@ def score_frame(
     df: columns `run_id`, `t` (seconds since the run's first sample) and the model's channels
     (`<joint>.position|velocity|effort`, `com.*`); other columns are ignored; missing values NaN.
     Returns (samples, runs):
-      samples: run_id, t, t_model, score, label, and `<group>.score`, `<group>.label` per joint
+      samples: run_id, t_ns (where df has it: the lake's int64 sample key), t, t_model, score,
+        label, and `<group>.score`, `<group>.label` per joint
         group (score = log(p) / log(beta) with p the predictive tail probability of the
         sample's Mahalanobis distance, so > 1 is anomalous and 2 means p = beta^2; NaN and
         "unknown" where the model has too little support), in each run's time order.
@@ -313,23 +330,37 @@ def score_frame(
     """
     det = detector.check_fitted()
     _check_columns(det, df)
-    model = det.scoring_model_
-    device = model.mean.device
     sample_parts: list[pd.DataFrame] = []
     run_rows: list[dict[str, object]] = []
     for run_id, part in df.groupby("run_id", sort=False, observed=True):
         part = part.sort_values("t", kind="stable")
-        # Copies: torch wraps the arrays, and pandas may hand out read-only views.
         t_np = part["t"].to_numpy(dtype=np.float64, copy=True)
-        y_np = part[det.channels_].to_numpy(dtype=np.float64, na_value=np.nan, copy=True)
-        t = torch.as_tensor(t_np, device=device)
-        y = torch.as_tensor(y_np, device=device)
-        rs = score_run(model, t, y)
-        sample_parts.append(_sample_rows(det, run_id, t_np, rs))
-        run_rows.append(_run_row(det, run_id, t_np, rs, top, _null_fraction(det, y_np)))
+        y_np = part[det.channels_].to_numpy(dtype=np.float64, na_value=np.nan)
+        rs, row = score_run_arrays(det, run_id, t_np, y_np, top=top)
+        t_ns = part["t_ns"].to_numpy(np.int64) if "t_ns" in part else None
+        sample_parts.append(_sample_rows(det, run_id, t_np, rs, t_ns))
+        run_rows.append(row)
     samples = pd.concat(sample_parts, ignore_index=True) if sample_parts else _empty_samples(det)
     runs = pd.DataFrame(run_rows, columns=list(_RUN_COLUMNS))
     return samples, runs
+
+
+def score_run_arrays(
+    detector: Detector, run_id: object, t: np.ndarray, y: np.ndarray, *, top: int = 3
+) -> tuple[RunScores, dict[str, object]]:
+    """Score one run given as arrays: its `RunScores` and its row of `score_frame`'s runs.
+
+    t: (N,) seconds since the run's first sample, sorted; y: (N, C) float64 values of the
+    model's channels (`channels_` order), NaN = missing. What the engines call per run.
+    """
+    det = detector.check_fitted()
+    model = det.scoring_model_
+    device = model.mean.device
+    y = np.ascontiguousarray(y, dtype=np.float64)
+    with compute_threads():
+        # Copies: torch wraps the arrays, and callers may hand out read-only views.
+        rs = score_run(model, torch.tensor(t, device=device), torch.tensor(y, device=device))
+    return rs, _run_row(det, run_id, t, rs, top, _null_fraction(det, y))
 
 
 def _check_columns(det: Detector, df: pd.DataFrame) -> None:
@@ -351,11 +382,16 @@ def _null_fraction(det: Detector, y: np.ndarray) -> dict[str, float]:
     return {c: float(f) for c, f in zip(det.channels_, nulls, strict=True)}
 
 
-def _sample_rows(det: Detector, run_id: object, t: np.ndarray, rs: RunScores) -> pd.DataFrame:
-    """One run's rows of `score_frame`'s samples. t: (N,) seconds, the run's time order."""
+def _sample_rows(
+    det: Detector, run_id: object, t: np.ndarray, rs: RunScores, t_ns: np.ndarray | None
+) -> pd.DataFrame:
+    """One run's rows of `score_frame`'s samples. t: (N,) seconds, the run's time order;
+    t_ns: (N,) the input's int64 sample times (ns), or None where it had none."""
     label_type = pd.CategoricalDtype(list(LABELS))
-    cols: dict[str, object] = {
-        "run_id": np.full(len(t), run_id, dtype=object),
+    cols: dict[str, object] = {"run_id": np.full(len(t), run_id, dtype=object)}
+    if t_ns is not None:
+        cols["t_ns"] = t_ns
+    cols |= {
         "t": t,
         "t_model": rs.s_model,
         "score": rs.score,

@@ -2,7 +2,7 @@
 
 A SCORES folder holds
 
-    SCORES/samples/<run_id>.parquet   run_id, t, t_model, score, label, <group>.score|label
+    SCORES/samples/<run_id>.parquet   run_id, t_ns, t, t_model, score, label, <group>.score
     SCORES/runs.parquet               one row per run, RUNS_SCHEMA (see `scoring.score_frame`)
     SCORES/meta.json                  optional: what wrote it (lake, model), for `trajcheck report`
     SCORES/.lock                      held (flock) by the scoring that writes the folder
@@ -28,6 +28,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, TYPE_CHECKING, Any
 
+import numpy as np
 import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
@@ -36,7 +37,7 @@ from trajcheck.core import parquet
 from trajcheck.core.errors import ParquetChecksumError
 from trajcheck.core.files import atomic_write, write_text_atomic
 from trajcheck.core.jsonio import to_json
-from trajcheck.eval.detect.labels import VERDICTS
+from trajcheck.eval.detect.labels import LABELS, VERDICTS
 from trajcheck.eval.errors import (
     EmptySelectionError,
     IncompatibleModelError,
@@ -68,6 +69,8 @@ __all__ = [
     "check_out_folder",
     "check_tables",
     "commit_runs",
+    "derive_group_labels",
+    "float32_scores",
     "lock_scores",
     "plan_scoring",
     "prepare_scoring",
@@ -75,11 +78,13 @@ __all__ = [
     "read_runs",
     "read_scores_folder",
     "samples_file",
+    "samples_table",
     "select_runs",
     "sweep_temporaries",
     "write_atomic",
     "write_meta",
     "write_samples",
+    "write_samples_table",
 ]
 
 #: A lake, or the path of its folder.
@@ -145,11 +150,100 @@ def samples_file(out: Path, run_id: str) -> Path:
     return out / SAMPLES_DIR / f"{run_id}.parquet"
 
 
-def write_samples(out: Path, run_id: str, samples: pd.DataFrame) -> Path:
-    """Write one run's per-sample table (`score_frame`'s samples) into SCORES `out`."""
+#: Columns of a samples file with Parquet statistics (min/max): the keys, not the scores.
+_STATISTICS_COLUMNS = ("run_id", "t_ns")
+#: Columns dictionary-encoded: the run's id (one value) and the sample label (three).
+_DICTIONARY_COLUMNS = ("run_id", "label")
+#: The sample label's dictionary, in the order of its codes.
+_LABEL_TYPE = pa.dictionary(pa.int8(), pa.string())
+
+
+def float32_scores(score: np.ndarray) -> np.ndarray:
+    """Scores as float32, rounded so that a score over the threshold 1 stays over it (a
+    float64 score in (1, 1 + 6e-8) would round to exactly 1.0): labels stay derivable."""
+    s32 = np.asarray(score, dtype=np.float32)
+    over = (np.asarray(score) > 1.0) & (s32 <= 1.0)
+    if over.any():
+        s32 = s32.copy()
+        s32[over] = np.nextafter(np.float32(1.0), np.float32(2.0))
+    return s32
+
+
+def samples_table(
+    run_id: str,
+    t_ns: np.ndarray | None,
+    t: np.ndarray,
+    t_model: np.ndarray,
+    score: np.ndarray,
+    label: np.ndarray,
+    group_scores: Mapping[str, np.ndarray],
+) -> pa.Table:
+    """One run's SCORES/samples table, lean (docs/reference.md, SCORES).
+
+    t_ns: (N,) int64 ns, the lake's sample key (None where the input had none: the column is
+    left out). t, t_model: (N,) seconds (float64). score: (N,) float64, stored float32.
+    label: (N,) int8 codes into LABELS, stored as a dictionary column of the three words.
+    group_scores: `<group>.score` -> (N,) float64, stored float32. The per-group labels are not
+    stored: `<group>.score` > 1 is anomalous, NaN unknown (`read_scores_folder` derives them).
+    """
+    n = len(t)
+    cols: dict[str, pa.Array] = {"run_id": pa.DictionaryArray.from_arrays(
+        pa.array(np.zeros(n, np.int32)), pa.array([str(run_id)]))}  # fmt: skip
+    if t_ns is not None:
+        cols["t_ns"] = pa.array(np.asarray(t_ns, dtype=np.int64))
+    cols["t"] = pa.array(np.asarray(t, dtype=np.float64))
+    cols["t_model"] = pa.array(np.asarray(t_model, dtype=np.float64))
+    cols["score"] = pa.array(float32_scores(score), from_pandas=True)
+    cols["label"] = pa.DictionaryArray.from_arrays(
+        pa.array(np.asarray(label, dtype=np.int8)), pa.array(list(LABELS))
+    )
+    for name, values in group_scores.items():
+        cols[name] = pa.array(float32_scores(values), from_pandas=True)
+    return pa.table(cols)
+
+
+def write_samples_table(out: Path, run_id: str, table: pa.Table) -> Path:
+    """Write one run's `samples_table` into SCORES `out` (atomic, checksummed; statistics and
+    dictionaries only where they help a reader: `_STATISTICS_COLUMNS`, `_DICTIONARY_COLUMNS`)."""
     path = samples_file(out, run_id)
-    write_atomic(pa.Table.from_pandas(samples, preserve_index=False), path)
+    names = set(table.column_names)
+    options = {
+        "write_statistics": [c for c in _STATISTICS_COLUMNS if c in names],
+        "use_dictionary": [c for c in _DICTIONARY_COLUMNS if c in names],
+    }
+    atomic_write(path, lambda tmp: parquet.write_table(table, tmp, **options))
     return path
+
+
+def write_samples(out: Path, run_id: str, samples: pd.DataFrame) -> Path:
+    """Write one run's per-sample table (`score_frame`'s samples) into SCORES `out`, lean
+    (`samples_table`: float32 scores, no per-group labels)."""
+    groups = {c: samples[c].to_numpy(np.float64) for c in samples.columns
+              if c.endswith(".score")}  # fmt: skip
+    codes = samples["label"].cat.codes.to_numpy() if len(samples) else np.zeros(0, np.int8)
+    table = samples_table(
+        run_id,
+        samples["t_ns"].to_numpy(np.int64) if "t_ns" in samples else None,
+        samples["t"].to_numpy(np.float64),
+        samples["t_model"].to_numpy(np.float64),
+        samples["score"].to_numpy(np.float64),
+        codes,
+        groups,
+    )
+    return write_samples_table(out, run_id, table)
+
+
+def derive_group_labels(frame: pd.DataFrame) -> pd.DataFrame:
+    """Add `<group>.label` (categorical of LABELS) for every `<group>.score` without one, as the
+    scorer labels: > 1 anomalous, NaN unknown, else normal (SCORES stores only the scores)."""
+    label_type = pd.CategoricalDtype(list(LABELS))
+    new = {}
+    for c in frame.columns:
+        if c.endswith(".score") and c[: -len(".score")] + ".label" not in frame.columns:
+            sc = frame[c].to_numpy(np.float64)
+            codes = np.where(np.isnan(sc), 2, (sc > 1.0).astype(np.int8)).astype(np.int8)
+            new[c[: -len(".score")] + ".label"] = pd.Categorical.from_codes(codes, dtype=label_type)
+    return frame.assign(**new) if new else frame
 
 
 def write_meta(out: str | Path, meta: Mapping[str, Any]) -> Path:
@@ -234,8 +328,7 @@ def read_scores_folder(
     try:
         runs = parquet.read_table(runs_file).to_pandas()
         if samples:
-            cols = None if columns is None else list(dict.fromkeys([*SAMPLE_COLUMNS, *columns]))
-            frame = parquet.read_table(samples_dir, columns=cols).to_pandas()
+            frame = _read_samples(samples_dir, columns).to_pandas()
         else:
             frame = pd.DataFrame(columns=list(SAMPLE_COLUMNS))
     except ParquetChecksumError:
@@ -243,9 +336,49 @@ def read_scores_folder(
     except (OSError, ValueError) as err:  # pyarrow's errors derive from these
         raise ReportError(f"{path}: cannot read the SCORES Parquet files: {err}") from err
     check_tables(path, runs, frame)
+    frame = derive_group_labels(frame)
+    if "label" in frame and not isinstance(frame["label"].dtype, pd.CategoricalDtype):
+        frame["label"] = frame["label"].astype(pd.CategoricalDtype(list(LABELS)))
     frame["run_id"] = frame["run_id"].astype(str)
     runs["run_id"] = runs["run_id"].astype(str)
     return Scores(path=path, samples=frame, runs=runs, meta=read_meta(path))
+
+
+def _read_samples(folder: Path, columns: Sequence[str] | None) -> pa.Table:
+    """SCORES/samples/*.parquet as one table: columns SAMPLE_COLUMNS + `columns` (None = all).
+
+    Files of older releases (float64 scores, per-group labels, no t_ns) and lean ones mix in one
+    folder after an upgrade (runs already scored are skipped), so each file is brought to the
+    lean layout before they are joined: scores float32, run_id text, per-group labels dropped
+    (derived again from the scores, `derive_group_labels`, as asked for in `columns`).
+    """
+    want = None if columns is None else list(dict.fromkeys([*SAMPLE_COLUMNS, *columns]))
+    if want is not None:  # a per-group label is read as its score
+        want = list(dict.fromkeys(c[: -len(".label")] + ".score" if _is_group(c, ".label") else c
+                                  for c in want))  # fmt: skip
+    parts = []
+    for path in sorted(folder.glob("*.parquet")):
+        table = parquet.read_table(path)
+        keep = [c for c in table.column_names if not _is_group(c, ".label")]
+        if want is not None:
+            keep = [c for c in keep if c in want]
+        table = table.select(keep)
+        fields = [
+            pa.field(f.name, pa.float32()) if f.name == "score" or _is_group(f.name, ".score")
+            else pa.field(f.name, pa.string()) if f.name == "run_id"
+            else pa.field(f.name, _LABEL_TYPE) if f.name == "label"
+            else f
+            for f in table.schema
+        ]  # fmt: skip
+        parts.append(table.cast(pa.schema(fields)))
+    if not parts:
+        return pa.table({})  # check_tables names the missing columns
+    return pa.concat_tables(parts, promote_options="permissive")
+
+
+def _is_group(column: str, suffix: str) -> bool:
+    """Whether `column` is a per-group `<group><suffix>` (not the sample's own score/label)."""
+    return column.endswith(suffix) and column != suffix[1:]
 
 
 def check_tables(path: Path, runs: pd.DataFrame, samples: pd.DataFrame) -> None:

@@ -41,9 +41,9 @@ RATE = float(os.environ.get("TRAJCHECK_BENCH_RATE", "1000"))
 
 
 def _load_score_bench() -> ModuleType:
-    """test_bench_score.py, for its lake writer (the tests run with --import-mode=importlib,
+    """synthetic_lake.py, the lake writer (the tests run with --import-mode=importlib,
     which puts no test folder on sys.path)."""
-    path = Path(__file__).with_name("test_bench_score.py")
+    path = Path(__file__).with_name("synthetic_lake.py")
     spec = importlib.util.spec_from_file_location("trajcheck_bench_score", path)
     if spec is None or spec.loader is None:
         raise ImportError(f"cannot load {path}")

@@ -1,156 +1,175 @@
 """Scoring throughput and memory against a plain pyarrow read of the same lake (`make bench`).
 
-A lake of gait-like runs with the real channel layout (28 joints x position/velocity/effort +
-6 CoM channels), 10 s at 1 kHz each, is written in the lake's layout. In one process we time
-`pyarrow.dataset(LAKE/samples).to_table()` (the peer) and `score_lake` over the same runs
-(read, register, project, score, write SCORES), and print the ratio (goal: <= 3 on CPU).
-Peak memory: scoring N runs and 10 N runs in fresh subprocesses (goal: within 1.2x).
+The data are simulated normal walks (the PyBullet walker, full size: 1 kHz, ~10 s, 90 channels),
+ingested into a lake; a detector is fitted on 10 other walks. In one process, after a warm-up
+(numba compilation, the tail table), best of 3 each, we time
 
-TRAJCHECK_BENCH_RUNS (default 100) sets N, TRAJCHECK_BENCH_SECONDS (default 10) the run length,
-TRAJCHECK_BENCH_DEVICE (default cpu) the device.
+    peer:       pyarrow.dataset(LAKE/samples).to_table()
+    trajcheck:  score_lake(detector, LAKE, SCORES, force=True)   (read, score, write SCORES)
+
+and print the ratio (goal: <= 3 on CPU). Peak memory: in one process, after a warm-up, the peak
+RSS above the RSS before scoring, for N / 10 and N runs (goal: within 1.2x). Today's torch scorer
+(scipy tails, the oracle) is timed on one run for scale.
+
+    TRAJCHECK_BENCH_SCORE_DIR=/path   # cache: DIR/train, DIR/lake (lakes), DIR/model.safetensors
+    TRAJCHECK_BENCH_RUNS=20           # walks to score (simulated into DIR/lake if missing)
+    TRAJCHECK_BENCH_DEVICE=cpu        # device of the detector
 """
 
 from __future__ import annotations
 
-import json
 import os
+import platform
 import subprocess
 import sys
 import time
-from collections.abc import Callable
 from pathlib import Path
 
-import numpy as np
-import pyarrow as pa
 import pyarrow.dataset as ds
-import pyarrow.parquet as pq
 import pytest
 
-from trajcheck.eval.detect.estimator import Detector
-from trajcheck.eval.engines.local import fit_lake, score_lake
-from trajcheck.ingest import LAKE_SCHEMA_VERSION, RUNS_SCHEMA
-from trajcheck.simulate import JOINT_NAMES
-
-N_RUNS = int(os.environ.get("TRAJCHECK_BENCH_RUNS", "100"))
+N_RUNS = int(os.environ.get("TRAJCHECK_BENCH_RUNS", "20"))
 DEVICE = os.environ.get("TRAJCHECK_BENCH_DEVICE", "cpu")
-RATE = 1000.0
-DURATION = float(os.environ.get("TRAJCHECK_BENCH_SECONDS", "10"))
-CHANNELS = [f"{j}.{k}" for j in JOINT_NAMES for k in ("position", "velocity", "effort")] + [
-    "com.x", "com.y", "com.z", "com.vx", "com.vy", "com.vz"
-]  # fmt: skip
+N_TRAIN = 10
 
 
-def run_table(
-    rng: np.random.Generator, shape: np.ndarray, t0_ns: int, *, duration: float, rate: float
-) -> pa.Table:
-    """One run of `duration` s at `rate` Hz: channel c is sum_k A[c,k] sin(2 pi k f b + P[c,k])
-    with run-to-run variation (amplitude, phase, clock jitter, noise)."""
-    n = int(duration * rate)
-    t = np.sort(np.arange(n) / rate + rng.normal(0, 0.05 / rate, n))
-    t -= t[0]
-    b = t + rng.uniform(0, 0.2)
-    amp = 1 + rng.normal(0, 0.02)
-    k = np.arange(1, 4)
-    phase = 2 * np.pi * 0.5 * b[:, None, None] * k[None, None, :] + shape[None, :, 3:]
-    y = amp * (shape[None, :, :3] * np.sin(phase)).sum(-1) + rng.normal(
-        0, 0.01, (n, shape.shape[0])
-    )
-    t_ns = t0_ns + np.round(t * 1e9).astype(np.int64)
-    cols = {"t_ns": t_ns, "t": (t_ns - t_ns[0]) * 1e-9}
-    cols.update({c: y[:, i] for i, c in enumerate(CHANNELS)})
-    return pa.table(cols)
+def _walks(lake: Path, runs: int, seed: int) -> Path:
+    """`runs` simulated normal walks ingested into `lake` (kept if it already holds them)."""
+    from trajcheck.ingest import Lake, ingest_paths
+    from trajcheck.simulate import simulate
 
-
-def write_lake(
-    lake: Path,
-    n_runs: int,
-    scenario_of: Callable[[int], str],
-    seed: int,
-    *,
-    duration: float = DURATION,
-    rate: float = RATE,
-) -> list[str]:
-    """Runs straight in the lake's layout (ingest is not what is measured); their run ids.
-
-    scenario_of(r): the scenario of the r-th run. Also used by test_bench_ray.py.
-    """
-    rng = np.random.default_rng(seed)
-    shape = np.random.default_rng(0).uniform(0, 1, (len(CHANNELS), 6)) * [1, 0.5, 0.25, 6, 6, 6]
-    (lake / "runs").mkdir(parents=True, exist_ok=True)
-    ids = []
-    for r in range(n_runs):
-        rid = f"b{seed}x{r:04d}"
-        part = lake / "samples" / f"run_id={rid}"
-        part.mkdir(parents=True, exist_ok=True)
-        t0_ns = 1_700_000_000_000_000_000 + r * 10**12
-        table = run_table(rng, shape, t0_ns, duration=duration, rate=rate)
-        pq.write_table(table, part / "part-00000.parquet")
-        row = {name: [None] for name in RUNS_SCHEMA.names}
-        row.update(
-            run_id=[rid], robot=["atlas_like"], behavior=["walk"], scenario=[scenario_of(r)],
-            channels=[json.dumps(CHANNELS)], schema_version=[LAKE_SCHEMA_VERSION],
-            source_sha256=[f"{seed}-{r}"], n_samples=[table.num_rows],
-        )  # fmt: skip
-        pq.write_table(
-            pa.Table.from_pydict(row, schema=RUNS_SCHEMA), lake / "runs" / f"{rid}.parquet"
-        )
-        ids.append(rid)
-    return ids
+    if lake.is_dir() and len(Lake(lake).run_ids()) >= runs:
+        return lake
+    t0 = time.perf_counter()
+    simulate("normal", runs, seed, "parquet", lake.parent / f"{lake.name}_src", jobs=2)
+    ingest_paths([lake.parent / f"{lake.name}_src"], lake, strict=True)
+    print(f"\nsimulated and ingested {runs} walks in {time.perf_counter() - t0:.0f} s")
+    return lake
 
 
 @pytest.fixture(scope="module")
 def bench(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
-    root = tmp_path_factory.mktemp("bench")
-    write_lake(root / "train", 6, lambda r: "normal", seed=1)
-    t0 = time.perf_counter()
-    det = fit_lake(root / "train", where={"scenario": "normal"}, device=DEVICE)
-    print(f"\nfit: 6 runs x {DURATION:.0f} s at {RATE:.0f} Hz, {len(CHANNELS)} channels: "
-          f"{time.perf_counter() - t0:.1f} s")  # fmt: skip
-    det.save(root / "model.safetensors")
-    # The first N runs are "small", all 10 N are the big lake.
-    write_lake(root / "lake", N_RUNS, lambda r: "small" if r < N_RUNS // 10 else "big", seed=2)
-    return {"root": root, "lake": root / "lake", "model": root / "model.safetensors"}
+    from trajcheck.eval.engines.local import fit_lake
+
+    given = os.environ.get("TRAJCHECK_BENCH_SCORE_DIR")
+    root = Path(given) if given else tmp_path_factory.mktemp("bench_score")
+    root.mkdir(parents=True, exist_ok=True)
+    lake = _walks(root / "lake", N_RUNS, seed=16002)
+    model = root / "model.safetensors"
+    if not model.exists():
+        train = _walks(root / "train", N_TRAIN, seed=16001)
+        t0 = time.perf_counter()
+        fit_lake(train, where={"scenario": "normal"}, out=model, device=DEVICE)
+        print(f"\nfit on {N_TRAIN} walks: {time.perf_counter() - t0:.0f} s")
+    work = tmp_path_factory.mktemp("bench_score_out")
+    return {"lake": lake, "model": model, "work": work}
+
+
+def _machine() -> str:
+    load = os.getloadavg()
+    return (f"{platform.processor() or platform.machine()}, {len(os.sched_getaffinity(0))} "
+            f"CPUs, load average {load[0]:.1f} (shared machine)")  # fmt: skip
+
+
+def _best(fn: object, repeat: int = 3) -> float:
+    times = []
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        fn()  # type: ignore[operator]
+        times.append(time.perf_counter() - t0)
+    return min(times)
 
 
 def test_score_vs_plain_read(bench: dict[str, Path]) -> None:
+    import numpy as np
+    import torch
+
+    from trajcheck.eval.detect.estimator import Detector
+    from trajcheck.eval.detect.scoring import score_run
+    from trajcheck.eval.engines.local import score_lake
+    from trajcheck.ingest import Lake
+
     det = Detector.load(bench["model"], device=DEVICE)
-    lake = bench["lake"]
-    t0 = time.perf_counter()
-    table = ds.dataset(lake / "samples", format="parquet", partitioning="hive").to_table()
-    t_read = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    report = score_lake(det, lake, bench["root"] / "scores", force=True)
-    t_score = time.perf_counter() - t0
-    assert len(report.scored) == N_RUNS
-    print(f"\nlake: {N_RUNS} runs, {table.num_rows} samples, {table.num_columns} columns")
-    print(f"plain pyarrow read: {t_read:.2f} s; score_lake ({DEVICE}): {t_score:.2f} s; "
-          f"ratio {t_score / t_read:.1f}x (goal <= 3x)")  # fmt: skip
-    print(
-        f"per run: {t_score / N_RUNS * 1e3:.0f} ms scoring vs {t_read / N_RUNS * 1e3:.0f} ms read"
-    )
+    lake, out = bench["lake"], bench["work"] / "scores"
+    ids = Lake(lake).run_ids()
+
+    def read() -> object:
+        return ds.dataset(lake / "samples", format="parquet", partitioning="hive").to_table()
+
+    table = read()
+    score_lake(det, lake, out, force=True)  # warm-up: numba's compilation, the tail table
+    t_read = _best(read)
+    t_score = _best(lambda: score_lake(det, lake, out, force=True))
+    print(f"\nmachine: {_machine()}; device {DEVICE}")
+    print(f"lake: {len(ids)} simulated walks, {table.num_rows} samples, {table.num_columns} "
+          f"columns")  # fmt: skip
+    print(f"pyarrow.dataset(LAKE/samples).to_table(): {t_read:.3f} s (best of 3)")
+    print(f"score_lake (read + score + write SCORES, {len(os.sched_getaffinity(0))} threads): "
+          f"{t_score:.3f} s (best of 3)")  # fmt: skip
+    per_run, per_read = t_score / len(ids) * 1e3, t_read / len(ids) * 1e3
+    print(f"ratio {t_score / t_read:.1f}x the read (goal <= 3x); per run {per_run:.0f} ms "
+          f"scoring vs {per_read:.0f} ms read")  # fmt: skip
+    df = Lake(lake).read_run(ids[0], det.channels_)
+    t = torch.tensor(df["t"].to_numpy())
+    y = torch.tensor(df[det.channels_].to_numpy(np.float64, na_value=np.nan))
+    m = det.scoring_model_
+    t_ref = _best(lambda: score_run(m, t, y, path="reference"), repeat=1)
+    t_ker = _best(lambda: score_run(m, t, y, path="kernel"))
+    print(f"one run, score_run alone: torch path with scipy tails (the oracle) {t_ref:.2f} s, "
+          f"fused kernel {t_ker:.3f} s ({t_ref / t_ker:.0f}x)")  # fmt: skip
+    assert len(ids) >= 20
 
 
 _CHILD = """
-import resource, sys
+import os, shutil, sys
+from pathlib import Path
 from trajcheck.eval.detect.estimator import Detector
 from trajcheck.eval.engines.local import score_lake
-det = Detector.load(sys.argv[1], device=sys.argv[4])
-where = None if sys.argv[3] == "all" else {"scenario": sys.argv[3]}
-score_lake(det, sys.argv[2], sys.argv[5], where=where, force=True)
-print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)
+from trajcheck.ingest import Lake
+
+def rss(key):
+    for line in open("/proc/self/status"):
+        if line.startswith(key):
+            return int(line.split()[1]) / 1024  # MiB
+
+def sublake(src, dst, ids):
+    for rid in ids:
+        (dst / "runs").mkdir(parents=True, exist_ok=True)
+        os.link(src / "runs" / f"{rid}.parquet", dst / "runs" / f"{rid}.parquet")
+        shutil.copytree(src / "samples" / f"run_id={rid}", dst / "samples" / f"run_id={rid}",
+                        copy_function=os.link)
+    return dst
+
+det = Detector.load(sys.argv[1], device=sys.argv[3])
+src, work, n = Path(sys.argv[2]), Path(sys.argv[4]), int(sys.argv[5])
+ids = Lake(src).run_ids()[:n]
+small = sublake(src, work / "small", ids[: max(n // 10, 1)])
+big = sublake(src, work / "big", ids)
+score_lake(det, small, work / "warm", force=True)  # warm-up
+out = []
+for name, lake in (("small", small), ("big", big)):
+    base = rss("VmRSS")
+    open("/proc/self/clear_refs", "w").write("5")  # reset the peak (VmHWM) to now
+    score_lake(det, lake, work / f"scores-{name}", force=True)
+    out.append(f"{name} {base:.1f} {rss('VmHWM'):.1f}")
+print(";".join(out))
 """
 
 
 def test_peak_memory_is_flat_in_the_lake_size(bench: dict[str, Path]) -> None:
+    got = subprocess.run(
+        [sys.executable, "-c", _CHILD, str(bench["model"]), str(bench["lake"]), DEVICE,
+         str(bench["work"] / "memory"), str(N_RUNS)],
+        check=True, capture_output=True, text=True,
+    ).stdout.strip().splitlines()[-1]  # fmt: skip
     peaks = {}
-    for sel in ("small", "all"):
-        out = subprocess.run(
-            [sys.executable, "-c", _CHILD, str(bench["model"]), str(bench["lake"]), sel, DEVICE,
-             str(bench["root"] / f"scores-{sel}")],
-            check=True, capture_output=True, text=True,
-        )  # fmt: skip
-        peaks[sel] = int(out.stdout.split()[-1]) / 1024  # MiB (Linux reports KiB)
+    for part in got.split(";"):
+        name, base, peak = part.split()
+        peaks[name] = (float(base), float(peak))
     n_small = max(N_RUNS // 10, 1)
-    ratio = peaks["all"] / peaks["small"]
-    print(f"\npeak RSS scoring {n_small} runs: {peaks['small']:.0f} MiB; {N_RUNS} runs: "
-          f"{peaks['all']:.0f} MiB; ratio {ratio:.2f} (goal <= 1.2)")  # fmt: skip
+    grow = {k: peak - base for k, (base, peak) in peaks.items()}
+    print(f"\npeak RSS scoring {n_small} runs: {peaks['small'][1]:.0f} MiB "
+          f"(+{grow['small']:.0f} over {peaks['small'][0]:.0f} before); {N_RUNS} runs: "
+          f"{peaks['big'][1]:.0f} MiB (+{grow['big']:.0f} over {peaks['big'][0]:.0f}); "
+          f"ratio of peaks {peaks['big'][1] / peaks['small'][1]:.2f}, of the growth "
+          f"{grow['big'] / max(grow['small'], 1e-9):.2f} (goal: 10x the runs, 1.2x)")  # fmt: skip

@@ -117,3 +117,34 @@ def test_same_verdicts_on_degraded_runs(
     ]
     _, runs = detector.score(pd.concat(frames, ignore_index=True))
     _check(runs.set_index("run_id"), truth)
+
+
+def test_fused_kernel_scores_equal_the_torch_oracle(
+    detector: Detector, lakes: tuple[Path, Path]
+) -> None:
+    """Every sample's score of the fused CPU kernel (and of the torch path with the tail table)
+    equals the torch path with scipy's tail probabilities to 1e-6, on simulated walks with
+    faults and a fall, as recorded and with 30 % of one knee's samples missing."""
+    import torch
+
+    from trajcheck.eval.detect.scoring import score_run
+
+    m = detector.scoring_model_
+    lake = Lake(lakes[1])
+    worst, compared = 0.0, 0
+    for rid in lake.run_ids():
+        df = lake.read_run(rid, detector.channels_)
+        knee = [c for c in detector.channels_ if c.startswith("l_leg_kny.")]
+        df.loc[df.sample(frac=0.3, random_state=0).index, knee[:1]] = np.nan
+        t = torch.tensor(df["t"].to_numpy())
+        y = torch.tensor(df[detector.channels_].to_numpy(np.float64, na_value=np.nan))
+        ref = score_run(m, t, y, path="reference")
+        for path in ("kernel", "torch"):
+            got = score_run(m, t, y, path=path)
+            for a, b in ((ref.group_score, got.group_score),
+                         (ref.channel_excess, got.channel_excess)):  # fmt: skip
+                assert (np.isnan(a) == np.isnan(b)).all()
+                worst = max(worst, float(np.nanmax(np.abs(a - b))))
+        compared += int(np.isfinite(ref.group_score).sum())
+    assert compared > 10_000
+    assert worst <= 1e-6

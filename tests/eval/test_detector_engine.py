@@ -113,7 +113,10 @@ def test_score_writes_scores_and_skips_runs_already_scored(
     ]  # fmt: skip
     assert len(runs) == 9
     assert set(samples["run_id"]) == set(runs["run_id"])
-    assert {"t", "score", "label", f"{JOINT}.score", f"{JOINT}.label"} <= set(samples.columns)
+    assert {"t_ns", "t", "score", "label", f"{JOINT}.score"} <= set(samples.columns)
+    # Lean: per-group labels are derived from the scores when SCORES is read.
+    assert f"{JOINT}.label" not in samples.columns
+    assert f"{JOINT}.label" in scores.read_scores_folder(out).samples.columns
     lake_runs = Lake(lake).runs().set_index("run_id")
     faulty = lake_runs.index[lake_runs["scenario"] == "fault"]
     by_id = runs.set_index("run_id")

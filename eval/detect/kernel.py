@@ -1,0 +1,376 @@
+"""The fused CPU scoring kernel: one pass over a run's samples, every group at a time.
+
+Per (sample, group) it does what `scoring.reference_score_run` does with whole-run torch
+tensors (docs/method.md §5.3-5.7): the coarse search and the Newton polish of the normal
+projection with the closed-form r', r'' (`projection.project`), the residual about the local
+mean at the projected time's statistics node, its squared Mahalanobis distance over the present
+channels (`scoring._mahalanobis`), whether the pair can be judged (`scoring._known`), the
+predictive tail probability (`tails.neg_log_sf`, a table instead of scipy), the leave-one-out
+tail map (`local_stats.calibrated_score`), and each channel's own excess score (d = 1) — in
+registers, with no (N, G, d, 4) temporaries. Compiled with numba (`nogil`, so runs score in
+parallel threads); the torch path stays for CUDA and as the oracle the tests hold this to (every
+score within 1e-6).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from trajcheck.eval.detect.tails import neg_log_sf, neg_log_sf_rows
+
+__all__ = ["score_samples"]
+
+#: A distance below -this (rounding aside) is not a distance (`local_stats._NEGATIVE_D2`).
+_NEGATIVE_D2 = 1e-9
+
+#: Newton stops once a step moves s less than this (seconds). Newton converges quadratically
+#: here, so the steps it skips would move s by ~1e-14 s: scores change by far less than 1e-9.
+_NEWTON_TOL_S = 1e-7
+
+
+@njit(cache=True, nogil=True)
+def _rint(x: float) -> float:
+    """Round half to even, as torch.round and numpy.round do."""
+    f = math.floor(x)
+    r = x - f
+    if r > 0.5 or (r == 0.5 and f % 2.0 != 0.0):
+        return f + 1.0
+    return f
+
+
+@njit(cache=True, nogil=True)
+def _evaluate(coef, g, s, s0, h, n_pieces, r, dr, ddr):
+    """r, r', r'' (per second) of group g's cubic pieces at model time s, into r, dr, ddr."""
+    x = min(max((s - s0) / h, 0.0), float(n_pieces))
+    k = min(math.floor(x), n_pieces - 1)
+    u = x - k
+    inv_h = 1.0 / h
+    inv_h2 = 1.0 / (h * h)
+    for a in range(r.shape[0]):
+        a0, a1, a2, a3 = coef[k, g, a, 0], coef[k, g, a, 1], coef[k, g, a, 2], coef[k, g, a, 3]
+        r[a] = ((a3 * u + a2) * u + a1) * u + a0
+        dr[a] = (((3.0 * a3) * u + 2.0 * a2) * u + a1) * inv_h
+        ddr[a] = ((6.0 * a3) * u + 2.0 * a2) * inv_h2
+
+
+@njit(cache=True, nogil=True)
+def _coarse(nodes, g, t, alpha, wf, c2, offsets, lo, hi, s0, h, K):
+    """The coarse grid's best offset (`projection.project`: the first of the cheapest).
+
+    Candidates are visited from the middle outwards on both sides; a candidate costs at least
+    c2 offset^2, so once that exceeds the best cost so far no candidate further out on that side
+    can win or tie, and the search stops with the full grid's argmin.
+    """
+    J = offsets.shape[0]
+    d = alpha.shape[0]
+    best_cost = math.inf
+    best_j = 0
+    up, down = J // 2, J // 2 - 1  # the two sides, walked away from the middle
+    up_done, down_done = False, False
+    while not (up_done and down_done):
+        for side in range(2):
+            if side == 0:
+                if up_done or up >= J:
+                    up_done = True
+                    continue
+                j = up
+                up += 1
+            else:
+                if down_done or down < 0:
+                    down_done = True
+                    continue
+                j = down
+                down -= 1
+            o = offsets[j]
+            floor_cost = c2 * o * o
+            if floor_cost > best_cost:  # |offset| only grows on this side from here
+                if side == 0:
+                    up_done = True
+                else:
+                    down_done = True
+                continue
+            cand = t + o
+            if cand < lo or cand > hi:
+                continue
+            ic = int(min(max(_rint((cand - s0) / h), 0.0), K - 1.0))
+            cost = 0.0
+            for a in range(d):
+                diff = nodes[ic, g, a] - alpha[a]
+                cost += wf[a] * diff * diff
+            cost += floor_cost
+            if cost < best_cost or (cost == best_cost and j < best_j):
+                best_cost = cost
+                best_j = j
+    return offsets[best_j]
+
+
+@njit(cache=True, nogil=True)
+def _interp(x, xp, fp):
+    """numpy.interp for one x (xp increasing)."""
+    n = xp.shape[0]
+    if x <= xp[0]:
+        return fp[0]
+    if x >= xp[n - 1]:
+        return fp[n - 1]
+    lo, hi = 0, n - 1
+    while hi - lo > 1:
+        mid = (lo + hi) // 2
+        if xp[mid] <= x:
+            lo = mid
+        else:
+            hi = mid
+    slope = (fp[hi] - fp[lo]) / (xp[hi] - xp[lo])
+    return slope * (x - xp[lo]) + fp[lo]
+
+
+@njit(cache=True, nogil=True)
+def _solve_d2(cov, node, g, u0, present, d):
+    """u' S^-1 u over the present channels only (S the present block of cov[node, g]):
+    Gaussian elimination with partial pivoting on the <= d x d block."""
+    idx = np.empty(d, np.int64)
+    k = 0
+    for a in range(d):
+        if present[a]:
+            idx[k] = a
+            k += 1
+    A = np.empty((k, k + 1))
+    for a in range(k):
+        for b in range(k):
+            A[a, b] = cov[node, g, idx[a], idx[b]]
+        A[a, k] = u0[idx[a]]
+    for col in range(k):
+        piv = col
+        for row in range(col + 1, k):
+            if abs(A[row, col]) > abs(A[piv, col]):
+                piv = row
+        if piv != col:
+            for c in range(k + 1):
+                A[col, c], A[piv, c] = A[piv, c], A[col, c]
+        for row in range(col + 1, k):
+            f = A[row, col] / A[col, col]
+            for c in range(col, k + 1):
+                A[row, c] -= f * A[col, c]
+    sol = np.empty(k)
+    for row in range(k - 1, -1, -1):
+        acc = A[row, k]
+        for c in range(row + 1, k):
+            acc -= A[row, c] * sol[c]
+        sol[row] = acc / A[row, row]
+    d2 = 0.0
+    for a in range(k):
+        d2 += u0[idx[a]] * sol[a]
+    return d2
+
+
+@njit(cache=True, nogil=True)
+def _calibrated(nlp, tail, g, neg_lk, lk_last, lb):
+    """`local_stats.calibrated_score` of one tail probability (-log p = nlp) in group g."""
+    lp = -nlp
+    if lp < lk_last:
+        y = tail[g, tail.shape[1] - 1] + (lp - lk_last)
+    else:
+        y = _interp(-lp, neg_lk, tail[g])
+    return min(y, 0.0) / lb
+
+
+@njit(cache=True, nogil=True)
+def score_samples(
+    tm, z, columns, real, c2, offsets, window_s, lo, hi,
+    c_s0, c_h, nodes, coef,
+    s_s0, s_h, mean, precision, cov, n_runs, dof, dof_channel, min_runs,
+    tail, neg_lk, lb, newton_steps, lam0, table, rows_g, w_g, rows_c, w_c,
+    group_score, channel_excess,
+):  # fmt: skip
+    """Score one run's samples, writing group_score (N, G) and channel_excess (N, C).
+
+    tm: (N,) model time (t + registration offset), seconds. z: (N, C) standardised values,
+    NaN = missing. columns, real: (G, d) member channel indices and whether real. c2: (G,)
+    squared projection scale. offsets: (J,) coarse grid offsets, seconds. window_s, lo, hi:
+    the projection window and the model's support, seconds. c_s0, c_h, nodes (K, G, d), coef
+    (K - 1, G, d, 4): the grouped curve. s_s0, s_h, mean (Ks, G, d), precision and cov
+    (Ks, G, d, d), n_runs (Ks, G), dof (Ks, G), dof_channel (Ks, G, d): the local statistics.
+    tail: (G, J') log calibrated tail at the knots, neg_lk: (J',) -log knots (increasing),
+    lb: log beta. lam0, table: `tails.tail_table()`. rows_g, w_g: (Ks, G), (Ks, G, 4) the
+    table rows of each node's group law with all members present (`tails.node_rows`; -1: none);
+    rows_c, w_c: (Ks, G, d), (Ks, G, d, 4) those of each channel's own law. Outputs NaN where
+    unknown.
+    """
+    N = tm.shape[0]
+    G, d = columns.shape
+    J = offsets.shape[0]
+    Kc = nodes.shape[0]
+    Ks = mean.shape[0]
+    n_pieces = Kc - 1
+    delta = 2.0 * window_s / max(J - 1, 1)
+    lk_last = -neg_lk[neg_lk.shape[0] - 1]
+    alpha = np.empty(d)
+    wf = np.empty(d)
+    r = np.empty(d)
+    dr = np.empty(d)
+    ddr = np.empty(d)
+    rn = np.empty(d)
+    drn = np.empty(d)
+    ddrn = np.empty(d)
+    u0 = np.empty(d)
+    present = np.empty(d, np.bool_)
+    n_real = np.zeros(G, np.int64)
+    for g in range(G):
+        for a in range(d):
+            n_real[g] += real[g, a]
+    group_score[:] = np.nan
+    channel_excess[:] = np.nan
+    for i in range(N):
+        t = tm[i]
+        off_t = t < lo or t > hi
+        xt = _rint((t - s_s0) / s_h)
+        inside_t = xt >= 0 and xt <= Ks - 1
+        node_t = int(min(max(xt, 0.0), Ks - 1.0))
+        idx0 = int(min(max(_rint((t - c_s0) / c_h), 0.0), Kc - 1.0))
+        s_lo = max(t - window_s, lo)
+        s_hi = min(t + window_s, hi)
+        for g in range(G):
+            n_w = 0
+            f0 = 0.0
+            for a in range(d):
+                v = z[i, columns[g, a]]
+                ok = real[g, a] and not math.isnan(v)
+                wf[a] = 1.0 if ok else 0.0
+                alpha[a] = v if ok else 0.0
+                n_w += ok
+                diff = nodes[idx0, g, a] - alpha[a]
+                f0 += wf[a] * diff * diff
+            # Coarse search where it can matter (projection.project).
+            best = 0.0
+            if f0 >= c2[g] * delta * delta or off_t:
+                best = _coarse(nodes, g, t, alpha, wf, c2[g], offsets, lo, hi, c_s0, c_h, Kc)
+            # Newton polish; a step is kept only where it lowers f.
+            s = min(max(t + best, s_lo), s_hi)
+            _evaluate(coef, g, s, c_s0, c_h, n_pieces, r, dr, ddr)
+            f = c2[g] * (s - t) ** 2
+            for a in range(d):
+                res = (r[a] - alpha[a]) * wf[a]
+                f += res * res
+            for _ in range(newton_steps):
+                g1 = 2.0 * c2[g] * (s - t)
+                g2 = 2.0 * c2[g]
+                for a in range(d):
+                    res = (r[a] - alpha[a]) * wf[a]
+                    g1 += 2.0 * res * dr[a]
+                    g2 += 2.0 * (wf[a] * dr[a] * dr[a] + res * ddr[a])
+                step = -g1 / g2 if g2 > 0 else -g1 / (2.0 * c2[g])
+                step = min(max(step, -delta), delta)
+                s_new = min(max(s + step, s_lo), s_hi)
+                _evaluate(coef, g, s_new, c_s0, c_h, n_pieces, rn, drn, ddrn)
+                f_new = c2[g] * (s_new - t) ** 2
+                for a in range(d):
+                    res = (rn[a] - alpha[a]) * wf[a]
+                    f_new += res * res
+                if not f_new < f:
+                    break  # nothing changed: every further step would be this one again
+                moved = abs(s_new - s)
+                s, f = s_new, f_new
+                for a in range(d):
+                    r[a], dr[a], ddr[a] = rn[a], drn[a], ddrn[a]
+                if moved < _NEWTON_TOL_S:
+                    break  # converged: a further step moves s by ~ moved^2 / delta, nothing
+            # The residual about the local mean at the projected time's node (§5.5).
+            xs = _rint((s - s_s0) / s_h)
+            inside = xs >= 0 and xs <= Ks - 1
+            node = int(min(max(xs, 0.0), Ks - 1.0))
+            k = 0
+            for a in range(d):
+                present[a] = wf[a] > 0.0
+                u0[a] = alpha[a] - r[a] - mean[node, g, a] if present[a] else 0.0
+                k += present[a]
+            nr = n_runs[node, g]
+            known = (
+                inside and inside_t and k > 0 and nr >= min_runs
+                and n_runs[node_t, g] >= min_runs and nr > k
+            )  # fmt: skip
+            if not known:
+                continue
+            if k == d:
+                d2 = 0.0
+                for a in range(d):
+                    for b in range(d):
+                        d2 += u0[a] * precision[node, g, a, b] * u0[b]
+            else:
+                d2 = _solve_d2(cov, node, g, u0, present, d)
+            v = dof[node, g]
+            if v > k - 1 and math.isfinite(d2) and d2 >= -_NEGATIVE_D2:
+                m = v - k + 1
+                x = max(d2, 0.0) * m / (v * k)
+                il = rows_g[node, g]
+                if il >= 0 and k == n_real[g]:
+                    wg = w_g[node, g]
+                    nlp = neg_log_sf_rows(k, m, x, il, wg[0], wg[1], wg[2], wg[3], table)
+                else:
+                    nlp = neg_log_sf(k, m, x, lam0, table)
+                group_score[i, g] = _calibrated(nlp, tail, g, neg_lk, lk_last, lb)
+            # Each channel's own score (d = 1, no tail map), docs/method.md §7.
+            for a in range(d):
+                if not present[a]:
+                    continue
+                vc = dof_channel[node, g, a]
+                zc = u0[a] / math.sqrt(cov[node, g, a, a])
+                zz = zc * zc
+                if vc > 0 and math.isfinite(zz):
+                    il = rows_c[node, g, a]
+                    if il >= 0:
+                        wc = w_c[node, g, a]
+                        nlp = neg_log_sf_rows(1, vc, zz, il, wc[0], wc[1], wc[2], wc[3], table)
+                    else:
+                        nlp = neg_log_sf(1, vc, zz, lam0, table)
+                    channel_excess[i, columns[g, a]] = nlp / -lb
+
+
+@njit(cache=True, nogil=True)
+def register_cost(ts, zs, offsets, value, coef, s0, h, lo, hi, nearest, cost):  # fmt: skip
+    """`alignment._cost` by loops: the robust mean squared error of each candidate offset.
+
+    ts: (n,) subsampled times, seconds; zs: (n, C') their standardised registration channels.
+    offsets: (J,) seconds. value: (K, C') curve nodes; coef: (K - 1, C', 4) its cubic pieces.
+    nearest: read the nearest node (coarse scan) instead of the cubic. Writes cost (J,).
+    """
+    J, n, C = offsets.shape[0], ts.shape[0], zs.shape[1]
+    K = value.shape[0]
+    n_pieces = K - 1
+    n_in = np.zeros(J, np.int64)
+    for j in range(J):
+        total = 0.0
+        for i in range(n):
+            s = ts[i] + offsets[j]
+            if nearest:
+                ki = int(min(max(_rint((s - s0) / h), 0.0), K - 1.0))
+            else:
+                x = min(max((s - s0) / h, 0.0), float(n_pieces))
+                k = min(math.floor(x), n_pieces - 1)
+                u = x - k
+                ki = int(k)
+            sq = 0.0
+            cnt = 0
+            for c in range(C):
+                if nearest:
+                    r = value[ki, c]
+                else:
+                    r = ((coef[ki, c, 3] * u + coef[ki, c, 2]) * u + coef[ki, c, 1]) * u
+                    r += coef[ki, c, 0]
+                diff = r - zs[i, c]
+                if not math.isnan(diff):
+                    sq += diff * diff
+                    cnt += 1
+            if s >= lo and s <= hi and cnt > 0:
+                total += min(sq / cnt, 1.0)
+                n_in[j] += 1
+        cost[j] = total / max(n_in[j], 1)
+    most = 0
+    for j in range(J):
+        most = max(most, n_in[j])
+    # Candidates that leave much less of the run on the model than the best overlap are not
+    # alignments (alignment._cost).
+    for j in range(J):
+        if not (n_in[j] * 2 >= most and n_in[j] > 0):
+            cost[j] = math.inf
