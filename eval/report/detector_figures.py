@@ -118,10 +118,9 @@ def run_figure(
     verdict = row["verdict"]
     ratio = times_threshold(row.get("statistic"), row.get("threshold"))
     training = " (a training run)" if row.get("training") else ""
-    title = (
-        f"{row.get('scenario', '?')} / {name}{training}: {verdict}, run statistic {ratio} "
-        "its threshold"
-    )
+    scenario = row.get("scenario")
+    where = f"{scenario} / " if scenario and scenario != "?" else ""
+    title = f"{where}{name}{training}: {verdict}, run statistic {ratio} its threshold"
     smoothing = getattr(source, "smoothing", None)
     panels = source.panels(row["run_id"], list(channels), samples) if source and channels else []
     return RunFigure(

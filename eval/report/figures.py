@@ -132,7 +132,8 @@ def render_run_figure(figure: RunFigure, *, dpi: int = 90) -> bytes:
         for k, (ax, panel) in enumerate(zip(column, figure.panels, strict=True)):
             _draw(ax, panel, legend=k == 0)
         fig.suptitle(textwrap.fill(figure.title, 110), fontsize=10)
-        axes[-1, 0].set_xlabel(_time_label(figure.offset_s), fontsize=8)
+        shifted = any(p.model is not None or p.train for p in figure.panels)
+        axes[-1, 0].set_xlabel(_time_label(figure.offset_s, shifted), fontsize=8)
         fig.tight_layout()
         buf = io.BytesIO()
         fig.savefig(buf, format="png", dpi=dpi)
@@ -141,13 +142,14 @@ def render_run_figure(figure: RunFigure, *, dpi: int = 90) -> bytes:
     return buf.getvalue()
 
 
-def _time_label(offset_s: float | None) -> str:
+def _time_label(offset_s: float | None, shifted: bool) -> str:
+    """The x label: the run's time, and its registration offset (what the model and training
+    runs were shifted by, where the figure draws them)."""
+    base = "time in the run (s from its first sample)"
     if offset_s is None or not np.isfinite(offset_s):
-        return "time in the run (s from its first sample)"
-    return (
-        "time in the run (s from its first sample); model and training runs shifted by the "
-        f"registration offset: model time = run time {offset_s:+.3f} s"
-    )
+        return base
+    what = "; model and training runs shifted by the" if shifted else "; its"
+    return f"{base}{what} registration offset: model time = run time {offset_s:+.3f} s"
 
 
 def _shade(ax: plt.Axes, t: np.ndarray, flagged: np.ndarray, label: str | None) -> None:
