@@ -66,8 +66,8 @@ class _Run:
 class _LeaveOutBasis:
     """Every run's samples summed on the union of all knots and a grid (`curve_without`).
 
-    knots: (M,) s; at: (S,) index of the grid's knots; W, S, Y: (M, C) summed weights,
-    weighted values and weighted means over all runs; index[r] (N_r,) run r's knot of each
+    knots: (M,) s; at: (S,) index of the grid's knots; W, Y: (M, C) summed weights and
+    weighted means over all runs; index[r] (N_r,) run r's knot of each
     sample, w[r], wy[r] (N_r, C) its weights and weighted values; steps: the transitions.
     """
 
@@ -75,7 +75,6 @@ class _LeaveOutBasis:
     knots: torch.Tensor
     at: torch.Tensor
     W: torch.Tensor
-    S: torch.Tensor
     Y: torch.Tensor
     index: list[torch.Tensor]
     w: list[torch.Tensor]
@@ -103,14 +102,16 @@ class _LeaveOutBasis:
         steps = transitions(spl.a_, spl.order, knots[1:] - knots[:-1])
         at = torch.searchsorted(knots, grid)
         Y = torch.where(W > 0, S / torch.where(W > 0, W, 1.0), 0.0)
-        return cls(grid, knots, at, W, S, Y, index, w, wy, steps)
+        return cls(grid, knots, at, W, Y, index, w, wy, steps)
 
     def without(self, r: int) -> tuple[torch.Tensor, torch.Tensor]:
         """(W, Y) (M, C) of every run but r: summed weights and weighted means (0 where none).
         Only run r's knots change (O(N_r C) besides two copies)."""
         i = torch.unique(self.index[r])
         W = self.W.index_add(0, self.index[r], self.w[r], alpha=-1.0)
-        S = self.S[i].index_add(0, torch.searchsorted(i, self.index[r]), self.wy[r], alpha=-1.0)
+        S = (self.Y[i] * self.W[i]).index_add(
+            0, torch.searchsorted(i, self.index[r]), self.wy[r], alpha=-1.0
+        )
         # Knots of run r alone are exactly 0 (x - x); rounding elsewhere is at 1e-16.
         Wi = torch.where(W[i] > 1e-12 * self.W[i], W[i], 0.0)
         W[i] = Wi

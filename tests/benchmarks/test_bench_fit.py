@@ -68,7 +68,8 @@ def _pooled(lake: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[int]]:
     Y = np.where(np.isnan(Y), np.nanmean(Y, 0), Y)
     sd = Y.std(0)
     Y = (Y - Y.mean(0)) / np.where(sd > 0, sd, 1.0)
-    t, inverse, w = np.unique(t, return_inverse=True, return_counts=True)
+    # Runs on the same 1 kHz clock put samples within float rounding of each other: merged.
+    t, inverse, w = np.unique(np.round(t, 6), return_inverse=True, return_counts=True)
     sums = np.zeros((t.shape[0], Y.shape[1]))
     np.add.at(sums, inverse.reshape(-1), Y)
     Y = sums / w[:, None]
@@ -125,6 +126,7 @@ def test_bench_fit_vs_scipy(tmp_path: Path) -> None:
         start = time.perf_counter()
         make_smoothing_spline(t, Y, w=w, lam=3e-4)
         scipy_s = min(scipy_s, time.perf_counter() - start)
+    rss_peer = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     best: dict[str, float] | None = None
     for _ in range(int(os.environ.get("TRAJCHECK_BENCH_FIT_REPEAT", "2"))):
         det, totals = _fit(lake)
@@ -142,7 +144,8 @@ def test_bench_fit_vs_scipy(tmp_path: Path) -> None:
         f"leave-one-out scoring) {best['fit'] - model_s:.1f} s; registration {reg}"
     )
     rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
-    print(f"peak RSS of the process: {rss:.0f} MB (goal < 2048 MB)")
+    print(f"peak RSS of the process: {rss:.0f} MB (goal < 2048 MB; {rss_peer:.0f} MB before the "
+          "fit, with the data and scipy's fits)")  # fmt: skip
     print(f"LOO run statistics (window, whole run): {np.round(det.loo_statistics_, 3).tolist()}")
     if os.environ.get("TRAJCHECK_BENCH_FIT_BINNED", "1") == "1":
         binned, totals = _fit(lake, knots="auto")
