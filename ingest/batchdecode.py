@@ -11,7 +11,7 @@ not fit goes to the scalar decoder in `rawdecode`, which itself falls back to ro
 from __future__ import annotations
 
 import struct
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -255,77 +255,44 @@ def decode_joint_states(raws: Sequence[bytes], scalar: JointStateDecoder) -> Joi
     return JointStateBatch(stamps, ok, groups, mismatches, undecodable, fallbacks)
 
 
-def decode_odometry(
-    raws: Sequence[bytes], scalar: OdometryDecoder
-) -> tuple[np.ndarray, np.ndarray]:
-    """(stamps (K,) int64 ns, values (K, 13)) of the rows that decode; see OdometrySample."""
+def _decode_doubles(
+    raws: Sequence[bytes],
+    scalar: OdometryDecoder | SensorDecoder,
+    n_doubles: int,
+    picks: np.ndarray,
+    offset_of: Callable[[bytes], int | None],
+    fixed: Callable[[bytes], list[tuple[int, int]]],
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(stamps (K,), values (K, len(picks)), ok (K,)) of messages that are a header, strings
+    and then `n_doubles` float64s, of which `picks` are kept.
+
+    offset_of(raw): where the doubles start in a message (None: not the fast layout); rows of
+    one length whose byte ranges `fixed(row 0)` (the string lengths before the doubles) equal
+    row 0's hold them at that offset in every row and are gathered at once, the rest go to
+    `scalar` one by one.
+    """
     K = len(raws)
     stamps = np.zeros(K, dtype=np.int64)
-    values = np.full((K, 13), np.nan)
+    values = np.full((K, picks.size), np.nan)
     ok = np.zeros(K, dtype=bool)
     lengths = np.fromiter((len(r) for r in raws), np.int64, K)
     leftover: list[int] = []
     for L in np.unique(lengths):
         rows = np.flatnonzero(lengths == L)
-        o = scalar.offset(raws[rows[0]]) if rows.size >= MIN_ROWS else None
+        o = offset_of(raws[rows[0]]) if rows.size >= MIN_ROWS else None
         if o is None:
             leftover += rows.tolist()
             continue
         A = np.frombuffer(b"".join(raws[i] for i in rows), np.uint8).reshape(rows.size, int(L))
-        # Same length, same header and child-frame string lengths as row 0 (the string
-        # length fields sit before offset o): the doubles sit at offset o in every row.
-        good = (A[:, 12:16] == A[0, 12:16]).all(axis=1) & (A[:, :2] == A[0, :2]).all(axis=1)
-        c = scalar.child_length_offset(raws[rows[0]])
-        good &= (A[:, c : c + 4] == A[0, c : c + 4]).all(axis=1)
+        good = np.ones(rows.size, dtype=bool)
+        for a, b in [(0, 2), (12, 16), *fixed(raws[rows[0]])]:  # encapsulation, frame_id length
+            good &= (A[:, a:b] == A[0, a:b]).all(axis=1)
         head = np.ascontiguousarray(A[:, 4:12]).view("<u4")
         sec = head[:, 0].view(np.int32) if scalar.cdr else head[:, 0]
-        flat = np.ascontiguousarray(A[:, o : o + 85 * 8]).view("<f8")
+        flat = np.ascontiguousarray(A[:, o : o + 8 * n_doubles]).view("<f8")
         sel = rows[good]
         stamps[sel] = (sec.astype(np.int64) * 1_000_000_000 + head[:, 1].astype(np.int64))[good]
-        values[sel] = np.concatenate([flat[:, 0:7], flat[:, 43:49]], axis=1)[good]
-        ok[sel] = True
-        leftover += rows[~good].tolist()
-    for i in leftover:
-        try:
-            sample = scalar.decode(raws[i])
-        except DecodeError:
-            continue
-        stamps[i], values[i], ok[i] = sample.stamp_ns, sample.values, True
-    return stamps[ok], values[ok]
-
-
-def decode_sensors(
-    raws: Sequence[bytes], scalar: SensorDecoder
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(stamps (K,) int64 ns, values (K, F), ok (K,) bool) of WrenchStamped / Imu messages;
-    rows that decode by neither path have ok False.
-
-    Rows of one length whose header and frame_id length match the group's first row hold
-    their doubles at the same offset; they are gathered at once, the rest one by one.
-    """
-    K, F = len(raws), scalar.picks.size
-    stamps = np.zeros(K, dtype=np.int64)
-    values = np.full((K, F), np.nan)
-    ok = np.zeros(K, dtype=bool)
-    lengths = np.fromiter((len(r) for r in raws), np.int64, K)
-    leftover: list[int] = []
-    for L in np.unique(lengths):
-        rows = np.flatnonzero(lengths == L)
-        try:
-            o = scalar.offset(raws[rows[0]]) if rows.size >= MIN_ROWS else None
-        except (ValueError, struct.error):
-            o = None
-        if o is None:
-            leftover += rows.tolist()
-            continue
-        A = np.frombuffer(b"".join(raws[i] for i in rows), np.uint8).reshape(rows.size, int(L))
-        good = (A[:, 12:16] == A[0, 12:16]).all(axis=1) & (A[:, :2] == A[0, :2]).all(axis=1)
-        head = np.ascontiguousarray(A[:, 4:12]).view("<u4")
-        sec = head[:, 0].view(np.int32) if scalar.cdr else head[:, 0]
-        flat = np.ascontiguousarray(A[:, o : o + 8 * scalar.n_doubles]).view("<f8")
-        sel = rows[good]
-        stamps[sel] = (sec.astype(np.int64) * 1_000_000_000 + head[:, 1].astype(np.int64))[good]
-        values[sel] = flat[:, scalar.picks][good]
+        values[sel] = flat[:, picks][good]
         ok[sel] = True
         leftover += rows[~good].tolist()
     for i in leftover:
@@ -335,3 +302,35 @@ def decode_sensors(
             continue
         stamps[i], values[i], ok[i] = sample.stamp_ns, sample.values, True
     return stamps, values, ok
+
+
+#: Odometry doubles kept of the 85: pose (7) and twist (6), covariances skipped.
+_ODOM_PICKS = np.r_[0:7, 43:49]
+
+
+def decode_odometry(
+    raws: Sequence[bytes], scalar: OdometryDecoder
+) -> tuple[np.ndarray, np.ndarray]:
+    """(stamps (K,) int64 ns, values (K, 13)) of the rows that decode; see OdometrySample."""
+
+    def child(raw: bytes) -> list[tuple[int, int]]:  # the child_frame_id length
+        c = scalar.child_length_offset(raw)
+        return [(c, c + 4)]
+
+    stamps, values, ok = _decode_doubles(raws, scalar, 85, _ODOM_PICKS, scalar.offset, child)
+    return stamps[ok], values[ok]
+
+
+def decode_sensors(
+    raws: Sequence[bytes], scalar: SensorDecoder
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(stamps (K,) int64 ns, values (K, F), ok (K,) bool) of WrenchStamped / Imu messages;
+    rows that decode by neither path have ok False."""
+
+    def offset(raw: bytes) -> int | None:
+        try:
+            return scalar.offset(raw)
+        except (ValueError, struct.error):
+            return None
+
+    return _decode_doubles(raws, scalar, scalar.n_doubles, scalar.picks, offset, lambda r: [])
