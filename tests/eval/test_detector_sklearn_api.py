@@ -26,8 +26,11 @@ def test_methods_agree_with_scores_row_by_row_whatever_the_row_order(scored: Sco
 
     s = det.score_samples(shuffled)
     assert s.shape == (len(shuffled),)
-    np.testing.assert_allclose(s, -expected_score, rtol=1e-12, equal_nan=True)
-    np.testing.assert_allclose(det.decision_function(shuffled), 1 - expected_score, equal_nan=True)
+    # SCORES keeps scores as float32: equal to that rounding.
+    np.testing.assert_allclose(s, -expected_score, rtol=1e-6, equal_nan=True)
+    np.testing.assert_allclose(
+        det.decision_function(shuffled), 1 - expected_score, rtol=1e-6, atol=1e-7, equal_nan=True
+    )
     pred = det.predict(shuffled)
     want = np.select([expected_label == "normal", expected_label == "anomalous"], [1, -1], 0)
     np.testing.assert_array_equal(pred, want)

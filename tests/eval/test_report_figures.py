@@ -45,9 +45,10 @@ def test_the_score_panel_redraws_the_run_statistic_scores_reports(scored: Scored
         rid = scored.ids[name]
         panel = score_panel(scores.samples[scores.samples["run_id"] == rid], source.smoothing)
         row = runs.loc[rid]
-        # The panel's peak is the windowed statistic over its threshold, as runs.parquet has it.
+        # The panel's peak is the windowed statistic over its threshold, as runs.parquet has it
+        # (to float32 rounding: SCORES keeps the sample scores as float32).
         expected = row["statistic_window"] / row["threshold_window"]
-        assert np.nanmax(panel.window) == pytest.approx(expected, rel=1e-9)
+        assert np.nanmax(panel.window) == pytest.approx(expected, rel=1e-6)
         assert panel.t[0] == 0.0
     knee = runs.loc[scored.ids["knee.parquet"]]
     assert knee["verdict"] == "anomalous"
