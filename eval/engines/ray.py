@@ -297,7 +297,7 @@ class ScoreRuns:
         """Read the run's part files with their page checksums checked (`core.parquet`): Ray
         Data's own Parquet reader leaves them unchecked. Raises ParquetChecksumError naming
         the file. paths: the part files Ray read, from its `path` column."""
-        columns = ["t", *self.detector.channels_]
+        columns = ["t_ns", "t", *self.detector.channels_]
         for path in paths:
             parquet.read_table(str(path), columns=columns)
 
@@ -417,7 +417,7 @@ def _pipeline(
     ds = ray.data.read_parquet(
         base, partitioning=partitioning, partition_filter=keep, include_paths=True
     )
-    ds = ds.select_columns([PARTITION, "path", "t", *det.channels_])
+    ds = ds.select_columns([PARTITION, "path", "t_ns", "t", *det.channels_])  # t_ns: SCORES key
     # About one run per shuffle partition (memory holds a partition), within Ray's default.
     n_parts = max(1, min(len(todo), DataContext.get_current().default_hash_shuffle_parallelism))
     return ds.groupby(PARTITION, num_partitions=n_parts).map_groups(
