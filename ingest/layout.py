@@ -66,7 +66,7 @@ RUNS_SCHEMA = pa.schema(
         ("n_nulled", pa.int64()),  # values turned to null (non-finite, implausible)
         ("cleaning", pa.string()),  # JSON {counter: count}, every cleaning counter
         ("timestamp_source", pa.string()),  # header.stamp | log_time | mixed | column:<name>
-        ("com_frame", pa.string()),  # world | stance_foot | null (no CoM channels)
+        ("com_frame", pa.string()),  # world | stance_foot | root_link | null (no CoM)
         ("channels", pa.string()),  # JSON list of channel columns, lake order
         ("notes", pa.string()),  # "; "-joined remarks (unknown robot, fallbacks, ...)
         ("schema_version", pa.int64()),

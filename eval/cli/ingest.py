@@ -84,7 +84,11 @@ def ingest(
     ] = None,
     urdf: Annotated[
         Path | None,
-        typer.Option("--urdf", help="The robot's URDF (CoM from its inertials); kept in the lake."),
+        typer.Option(
+            "--urdf",
+            help="The robot's URDF (CoM from its inertials), or a profile .toml naming it "
+            "(aliases, feet, CoM links); kept in the lake.",
+        ),
     ] = None,
     com: Annotated[
         bool, typer.Option("--com/--no-com", help="Derive CoM channels if known.")
