@@ -39,7 +39,7 @@ from trajcheck.ingest.rawdecode import (
     SensorDecoder,
     decode_string,
 )
-from trajcheck.ingest.recover import RecoveredBag, cut_short, listed_counts, open_recovered
+from trajcheck.ingest.recover import RecoveredBag, cut_short, open_recovered, read_metadata
 from trajcheck.ingest.sensors import SENSOR_GROUPS, SensorGroup, SensorTrack, sensor_group
 from trajcheck.ingest.sources import ROS1, ROS2_MCAP, Source
 
@@ -163,7 +163,7 @@ class BagRun:
         if not (self.recover and cut and storage and self.source.format in (ROS1, ROS2_MCAP)):
             raise self._fail("cannot open the bag", err) from err
         try:
-            reader = open_recovered(storage, ros1=is1, expected=listed_counts(self.source.path))
+            reader = open_recovered(storage, ros1=is1, metadata=read_metadata(self.source.path))
         except CorruptSourceError as scan_err:
             detail = str(err) or type(err).__name__
             raise CorruptSourceError(
@@ -200,7 +200,9 @@ class BagRun:
         )
         if not is1:
             storage = getattr(reader, "storage", None)  # none on a recovered bag
-            custom = getattr(getattr(storage, "metadata", None), "custom", None) or {}
+            custom = getattr(getattr(storage, "metadata", None), "custom", None) or getattr(
+                reader, "custom", None
+            )
             if isinstance(custom, dict) and isinstance(custom.get(TRUTH_KEY), str):
                 self.truth, self.truth_origin = custom[TRUTH_KEY], "ros2 metadata custom_data"
         # A ROS1 bag has one connection per publisher: take every one on the chosen topics.

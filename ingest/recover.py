@@ -298,15 +298,17 @@ class RecoveredBag:
     """A cut-off bag read by a sequential scan, with rosbags' reader interface (see module).
 
     files: the storage files in order (one for ROS1, the `.mcap` files of a ROS2 folder).
-    expected: message count per topic from metadata.yaml, when known.
+    metadata: the ROS2 folder's metadata.yaml, when readable: `expected` (message count per
+        topic) and `custom` (its custom_data, e.g. the ground truth) come from it.
     """
 
     def __init__(
-        self, files: list[Path], *, ros1: bool, expected: dict[str, int] | None = None
+        self, files: list[Path], *, ros1: bool, metadata: BagMetadata | None = None
     ) -> None:
         self.files = files
         self.ros1 = ros1
-        self.expected = expected or {}
+        self.expected = metadata.counts if metadata is not None else {}
+        self.custom = metadata.custom if metadata is not None else {}
         self.scans = [_Scan(f) for f in files]
         for scan in self.scans:  # the first pass: connections and counts, no message kept
             for _ in self._scan(scan, frozenset()):
@@ -377,10 +379,10 @@ class RecoveredBag:
 
 
 def open_recovered(
-    files: list[Path], *, ros1: bool, expected: dict[str, int] | None = None
+    files: list[Path], *, ros1: bool, metadata: BagMetadata | None = None
 ) -> RecoveredBag:
     """Scan `files` (see `RecoveredBag`); CorruptSourceError when no complete message is there."""
-    return RecoveredBag(files, ros1=ros1, expected=expected)
+    return RecoveredBag(files, ros1=ros1, metadata=metadata)
 
 
 def cut_short(path: Path) -> bool:
@@ -397,14 +399,23 @@ def cut_short(path: Path) -> bool:
         return False
 
 
-def listed_counts(bag: Path) -> dict[str, int] | None:
-    """topic -> message count from a ROS2 bag folder's metadata.yaml (None: none readable)."""
+class BagMetadata(NamedTuple):
+    """What a ROS2 bag folder's metadata.yaml says: message count per topic, custom data."""
+
+    counts: dict[str, int]
+    custom: dict[str, str]
+
+
+def read_metadata(bag: Path) -> BagMetadata | None:
+    """The metadata.yaml of a ROS2 bag folder (None: no folder, no readable file)."""
     meta = bag / "metadata.yaml"
     if not meta.is_file():
         return None
     try:
-        doc = yaml.safe_load(meta.read_text(encoding="utf-8"))
-        topics = doc["rosbag2_bagfile_information"]["topics_with_message_count"]
-        return {str(t["topic_metadata"]["name"]): int(t["message_count"]) for t in topics}
+        info = yaml.safe_load(meta.read_text(encoding="utf-8"))["rosbag2_bagfile_information"]
+        topics = info["topics_with_message_count"]
+        counts = {str(t["topic_metadata"]["name"]): int(t["message_count"]) for t in topics}
+        custom = info.get("custom_data") or {}
+        return BagMetadata(counts, {str(k): str(v) for k, v in dict(custom).items()})
     except (OSError, UnicodeDecodeError, yaml.YAMLError, KeyError, TypeError, ValueError):
         return None

@@ -102,6 +102,7 @@ def test_an_unindexed_ros1_bag_from_a_killed_writer_is_recovered_whole(tmp_path:
 def _mcap_bag(tmp_path: Path, n: int):  # type: ignore[no-untyped-def]
     rec = make_recording(n, base=False, names=NAMES)
     rec.permute = False
+    rec.truth = {"scenario": "trip", "fall_start_ns": int(rec.t_ns[n // 2])}
     bag = write_bag(tmp_path / "run", "ros2-mcap", rec)
     raws = [js_raw("ros2-mcap", int(t), NAMES, rec.pos[i], rec.vel[i], rec.eff[i])
             for i, t in enumerate(rec.t_ns)]  # fmt: skip
@@ -126,12 +127,13 @@ def test_a_cut_mcap_file_ingests_every_complete_message_before_the_cut(
     assert code == 0, out
     row = _check_run(tmp_path / "lake", rec, keep)
     assert row["notes"].count("recovered by a sequential scan (") == 1
-    assert f"{keep.size} complete messages read" in row["notes"]
+    assert f"{keep.size + 1} complete messages read" in row["notes"]  # and the truth's
+    assert row["scenario"] == "trip"  # the ground-truth message, logged first, is kept
     if not bare:  # metadata.yaml lists what the bag held: the loss in messages
         listed = yaml.safe_load((bag / "metadata.yaml").read_text())
         total = listed["rosbag2_bagfile_information"]["message_count"]
         assert (
-            f"metadata.yaml lists {total} messages, {total - keep.size} of them lost"
+            f"metadata.yaml lists {total} messages, {total - keep.size - 1} of them lost"
             in (row["notes"])
         )
     refused = _ingest(str(source), "--lake", str(tmp_path / "l2"), "--no-recover")
