@@ -11,8 +11,10 @@ from __future__ import annotations
 import numpy as np
 
 from trajcheck.core.robot import JOINT_NAMES, joint
+from trajcheck.simulate.gait import GaitParams
+from trajcheck.simulate.scenario import JOINT_INERTIA
 
-__all__ = ["EFFORT_LIMITS", "KD", "KP", "pd_torque"]
+__all__ = ["EFFORT_LIMITS", "KD", "KD_STEP_RATIO", "KP", "pd_torque"]
 
 
 def _gains(name: str) -> tuple[float, float]:
@@ -29,7 +31,14 @@ def _gains(name: str) -> tuple[float, float]:
 
 
 KP = np.array([_gains(n)[0] for n in JOINT_NAMES])
-KD = np.array([_gains(n)[1] for n in JOINT_NAMES])
+#: PD damping is applied explicitly (read qd, apply torque, step), so on a joint of inertia I a
+#: kd above about I / dt overshoots every step. The wrists (I = 0.003 kg m^2) at kd 5 (1.7 I/dt)
+#: drove a 500 Hz limit cycle through the whole standing robot: the feet's summed normal force
+#: alternated by +-147 N from one 1 ms step to the next. kd is held to KD_STEP_RATIO I / dt
+#: (then +-0.5 N, the contact solver's own noise).
+KD_STEP_RATIO = 0.5
+_DT = GaitParams().dt  # s: the plan's step is the physics step
+KD = np.array([min(_gains(n)[1], KD_STEP_RATIO * JOINT_INERTIA[n] / _DT) for n in JOINT_NAMES])
 #: Effort limits (J,) N m: PyBullet does not enforce the URDF's, so the controller does.
 EFFORT_LIMITS = np.array([joint(n).effort for n in JOINT_NAMES])
 

@@ -19,6 +19,7 @@ from trajcheck.core.robot import JOINT_NAMES, ROBOT_NAME
 from trajcheck.simulate.errors import RecordingError
 from trajcheck.simulate.run import RunResult
 from trajcheck.simulate.scenario import RecordingOptions
+from trajcheck.simulate.sensors import Sensors, add_noise, imu_readings, interval_mean
 from trajcheck.simulate.world import DT
 
 __all__ = ["TRUTH_SCHEMA", "RecordedRun", "record"]
@@ -34,7 +35,9 @@ class RecordedRun:
     position (M, J) rad, velocity (M, J) rad/s, effort (M, J) N m as reported; order: (M, J)
     int, the joint order of each message (indices into JOINT_NAMES); base_pos (M, 3) m,
     base_quat (M, 4) xyzw, base_lin_vel (M, 3) m/s, base_ang_vel (M, 3) rad/s in the world;
-    truth: the ground-truth dict (schema trajcheck.truth/1); name: a file-name stem.
+    truth: the ground-truth dict (schema trajcheck.truth/1); name: a file-name stem;
+    sensors: the foot force/torque and IMU readings at the same M samples (noise and bias
+    added), None when the run has none or the recording leaves them out.
     """
 
     name: str
@@ -49,6 +52,7 @@ class RecordedRun:
     base_lin_vel: np.ndarray
     base_ang_vel: np.ndarray
     truth: dict[str, Any]
+    sensors: Sensors | None = None
 
     def truth_json(self) -> str:
         """The ground truth as compact, key-sorted JSON (the same bytes every time)."""
@@ -135,6 +139,29 @@ def _sensors(
     return position, velocity, effort, order, base_pos
 
 
+def _sensor_readings(
+    run: RunResult, idx: np.ndarray, opts: RecordingOptions, rng: np.random.Generator
+) -> Sensors | None:
+    """Foot wrenches and IMU at sim steps idx (M,), each the mean over its logging interval
+    (`sensors`), with the options' noise and bias; None without sensors."""
+    if not opts.sensors or run.foot_wrench is None:
+        return None
+    n = max(1, round(1.0 / (opts.rate_hz * DT)))
+    truth = Sensors(
+        interval_mean(run.foot_wrench, idx, n),
+        *imu_readings(run.base_quat, run.base_lin_vel, run.base_ang_vel, idx, n, DT),
+    )
+    return add_noise(
+        truth,
+        rng,
+        orientation=(opts.imu_orientation_noise, opts.imu_orientation_bias),
+        gyro=(opts.imu_gyro_noise, opts.imu_gyro_bias),
+        accel=(opts.imu_accel_noise, opts.imu_accel_bias),
+        force=(opts.ft_force_noise, opts.ft_force_bias),
+        torque=(opts.ft_torque_noise, opts.ft_torque_bias),
+    )
+
+
 def _truth(run: RunResult, opts: RecordingOptions, sim_start_ns: int) -> dict[str, Any]:
     """The ground truth on the stamp clock (schema TRUTH_SCHEMA)."""
     truth_s = run.truth
@@ -166,8 +193,8 @@ def record(
 ) -> RecordedRun:
     """Record `run` with `options` (default: the scenario's), randomness from `rng`.
 
-    The random draws come in a fixed order (sample times, clocks, sensors), so a seed gives
-    the same recording every time.
+    The random draws come in a fixed order (sample times, clocks, joint and base sensors, then
+    the foot and IMU sensors), so a seed gives the same recording every time.
     """
     opts = run.scenario.recording if options is None else options
     if not 0 < opts.rate_hz <= 1.0 / DT:
@@ -175,6 +202,7 @@ def record(
     idx, nominal = _sample_times(run, opts, rng)
     sim_start_ns, stamp, log = _clocks(nominal, opts, rng)
     position, velocity, effort, order, base_pos = _sensors(run, idx, opts, rng)
+    sensors = _sensor_readings(run, idx, opts, rng)
     return RecordedRun(
         f"{run.scenario.name}_seed{run.seed}",
         stamp,
@@ -188,4 +216,5 @@ def record(
         run.base_lin_vel[idx].copy(),
         run.base_ang_vel[idx].copy(),
         _truth(run, opts, sim_start_ns),
+        sensors,
     )

@@ -18,6 +18,7 @@ from trajcheck.simulate.controller import pd_torque
 from trajcheck.simulate.feedforward import nominal
 from trajcheck.simulate.gait import GaitParams, GaitPlan, footholds
 from trajcheck.simulate.scenario import Fault, Scenario
+from trajcheck.simulate.sensors import foot_wrench
 from trajcheck.simulate.world import DT, World
 
 __all__ = ["RunResult", "simulate_run"]
@@ -39,6 +40,9 @@ class RunResult:
     commanded (clamped) torques; q_ref: (T, J) rad the planned reference (before the balance
     loops); base_pos (T, 3) m, base_quat (T, 4) xyzw, base_lin_vel (T, 3) m/s, base_ang_vel
     (T, 3) rad/s: the pelvis link in the world. truth: ground truth in sim seconds.
+    foot_wrench: (T, 2, 6) left, right: force (N) and torque (N m) of the ground (and any
+    other body) on the foot, foot frame, about the ankle (`sensors.foot_wrench`), during the
+    step before each sample; None for a run without sensors.
     """
 
     scenario: Scenario
@@ -53,6 +57,7 @@ class RunResult:
     base_lin_vel: np.ndarray
     base_ang_vel: np.ndarray
     truth: dict[str, Any] = field(default_factory=dict)
+    foot_wrench: np.ndarray | None = None
 
     @property
     def fell(self) -> bool:
@@ -151,6 +156,9 @@ def simulate_run(
         effort = np.empty_like(q)
         bpos, bquat = np.empty((T, 3)), np.empty((T, 4))
         blin, bang = np.empty((T, 3)), np.empty((T, 3))
+        # Per foot: contact sums (normal, force, moment about the origin) and the ankle frame.
+        contacts = np.empty((T, 2, 7))
+        ankle_pos, ankle_quat = np.empty((T, 2, 3)), np.empty((T, 2, 4))
         contact_s = None
         pending = list(physical)
         for k in range(T):
@@ -159,8 +167,11 @@ def simulate_run(
                 _apply(world, pending.pop(0))
             q[k], qd[k] = world.joints()
             bpos[k], bquat[k], blin[k], bang[k] = world.base()
+            frames, contacts[k] = world.foot_state()
+            ankle_pos[k] = frames[0][0], frames[1][0]
+            ankle_quat[k] = frames[0][1], frames[1][1]
             qr, tau_fb = balance.step(
-                k, bpos[k, 0], blin[k, 0], world.feet_x(), world.foot_forces(), q_ref[k],
+                k, bpos[k, 0], blin[k, 0], ankle_pos[k, :, 0], contacts[k, :, 0], q_ref[k],
                 tau_ff[k], DT,
             )  # fmt: skip
             effort[k] = pd_torque(q[k], qd[k], qr, qd_ref[k], tau_fb)
@@ -178,7 +189,16 @@ def simulate_run(
     base = np.stack([bpos[:, 0], _pitch_of(bquat), bpos[:, 2]], axis=1)
     fall_s, _ = _fall_start(t_arr, base, p.pelvis_height)
     truth = _truth(scenario, seed, p, fall_s, contact_s, t_arr[-1], delay)
-    return RunResult(scenario, seed, t_arr, q, qd, effort, q_ref, bpos, bquat, blin, bang, truth)
+    wrench = np.stack(
+        [
+            foot_wrench(contacts[:, f, 1:4], contacts[:, f, 4:7], ankle_pos[:, f], ankle_quat[:, f])
+            for f in (0, 1)
+        ],
+        axis=1,
+    )
+    return RunResult(
+        scenario, seed, t_arr, q, qd, effort, q_ref, bpos, bquat, blin, bang, truth, wrench
+    )
 
 
 def _apply(world: World, fault: Fault) -> None:

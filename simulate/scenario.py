@@ -110,6 +110,16 @@ RANGES: dict[str, dict[str, Range]] = {
         "velocity_noise": Range(0.0, 10.0, "rad/s", "std; faster than any joint moves"),
         "effort_noise": Range(0.0, 100.0, "N m", "std; a quarter of the largest effort"),
         "base_noise": Range(0.0, 0.1, "m", "std; 10 cm"),
+        "imu_orientation_noise": Range(0.0, 0.1, "rad", "std per axis; 5.7 degrees"),
+        "imu_orientation_bias": Range(0.0, 0.2, "rad", "std per axis, once per run"),
+        "imu_gyro_noise": Range(0.0, 1.0, "rad/s", "std per axis"),
+        "imu_gyro_bias": Range(0.0, 0.1, "rad/s", "std per axis, once per run"),
+        "imu_accel_noise": Range(0.0, 10.0, "m/s^2", "std per axis; 1 g"),
+        "imu_accel_bias": Range(0.0, 2.0, "m/s^2", "std per axis, once per run"),
+        "ft_force_noise": Range(0.0, 100.0, "N", "std per axis; a ninth of the robot's weight"),
+        "ft_force_bias": Range(0.0, 100.0, "N", "std per axis, once per run"),
+        "ft_torque_noise": Range(0.0, 20.0, "N m", "std per axis"),
+        "ft_torque_bias": Range(0.0, 20.0, "N m", "std per axis, once per run"),
         "epoch_ns": Range(0, 4_102_444_800_000_000_000, "ns", "1970 to 2100 (UTC): int64 room"),
     },
     "gait": {
@@ -198,6 +208,23 @@ class RecordingOptions:
     velocity_noise: float = 2e-3
     effort_noise: float = 0.3
     base_noise: float = 1e-4
+    #: Log the foot force/torque sensors and the pelvis IMU (simulate/sensors.py).
+    sensors: bool = True
+    #: Their noise: white-noise std per sample and a per-run bias's std, per axis. IMU:
+    #: orientation (rad, a small rotation in the pelvis frame), gyro (rad/s), accelerometer
+    #: (m/s^2), the order of a MEMS IMU's at 1 kHz (gyro 0.3 deg/s noise, 0.03 deg/s bias;
+    #: accelerometer 20 mg noise, 5 mg bias). Foot sensors: force (N), torque (N m), the
+    #: order of a six-axis load cell of 2-4 kN range (about 0.1 % of range noise, 0.3 % drift).
+    imu_orientation_noise: float = 1e-3
+    imu_orientation_bias: float = 2e-3
+    imu_gyro_noise: float = 5e-3
+    imu_gyro_bias: float = 5e-4
+    imu_accel_noise: float = 0.2
+    imu_accel_bias: float = 0.05
+    ft_force_noise: float = 2.0
+    ft_force_bias: float = 5.0
+    ft_torque_noise: float = 0.2
+    ft_torque_bias: float = 0.5
     #: Shuffle the joint order of each JointState message, as some drivers do.
     permute_names: bool = True
     #: Stamp clock of sim t = 0 is epoch_ns plus a per-run offset of up to 1000 s.

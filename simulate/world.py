@@ -15,6 +15,7 @@ import numpy as np
 from trajcheck.core.files import write_text_atomic
 from trajcheck.core.robot import BASE_JOINT_NAMES, JOINT_NAMES, LINK_NAMES, urdf_text
 from trajcheck.simulate.bullet import direct_client, pybullet
+from trajcheck.simulate.sensors import contact_sums
 
 __all__ = ["DT", "State", "World"]
 
@@ -122,20 +123,17 @@ class World:
         )
         return tuple(np.asarray(v, dtype=float) for v in (s[4], s[5], s[6], s[7]))
 
-    def feet_x(self) -> np.ndarray:
-        """World x (m) of the left and right ankles, (2,)."""
+    def foot_state(self) -> tuple[tuple, tuple]:
+        """The feet now: (frames, contacts), left then right. frames: per foot the ankle's
+        (position (3,) m, quaternion (4,) xyzw) in the world (the foot link frame); contacts:
+        per foot `sensors.contact_sums` over every body touching it (N, N m, world frame)."""
         states = pybullet.getLinkStates(self.robot, self.feet, physicsClientId=self._id)
-        return np.array([states[0][4][0], states[1][4][0]])
-
-    def foot_forces(self) -> np.ndarray:
-        """Normal force (N) of the ground on the left and right foot, (2,)."""
         get = pybullet.getContactPoints
-        return np.array(
-            [
-                sum(cp[9] for cp in get(self.robot, self.ground, foot, physicsClientId=self._id))
-                for foot in self.feet
-            ]
+        contacts = tuple(
+            contact_sums(get(bodyA=self.robot, linkIndexA=foot, physicsClientId=self._id))
+            for foot in self.feet
         )
+        return ((states[0][4], states[0][5]), (states[1][4], states[1][5])), contacts
 
     def link_com_positions(self) -> tuple[np.ndarray, np.ndarray]:
         """CoM of every robot link in the world (L, 3) m and their masses (L,) kg (PyBullet's)."""

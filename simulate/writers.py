@@ -1,10 +1,13 @@
 """Write a recorded run as a ROS1 .bag, a ROS2 bag (.mcap or .db3 storage) or Parquet.
 
 Bags carry /joint_states (sensor_msgs/JointState), /base/odom (nav_msgs/Odometry: pose in
-the world, twist in the child frame as REP 105 says) and /trajcheck/ground_truth
-(std_msgs/String, one message); ROS2 bags also carry the truth in their metadata
-(custom_data key `trajcheck.truth`). Parquet is one wide row per sample with the truth in the
-file's key-value metadata. Every run also gets a `<file or folder>.truth.json` sidecar.
+the world, twist in the child frame as REP 105 says), /trajcheck/ground_truth
+(std_msgs/String, one message) and, for a run with sensors, /l_foot/wrench and /r_foot/wrench
+(geometry_msgs/WrenchStamped, foot frame, about the ankle) and /imu (sensor_msgs/Imu, pelvis
+frame), stamped like the joint states (SENSORS.md; docs/reference.md). ROS2 bags also carry the
+truth in their metadata (custom_data key `trajcheck.truth`). Parquet is one wide row per
+sample, the sensors as `l_foot.force.x` ... `imu.linear_acceleration.z` columns, with the truth
+in the file's key-value metadata. Every run also gets a `<file or folder>.truth.json` sidecar.
 Everything is written next to the target first and moved into place at the end (files through
 `trajcheck.core.files`), so a failed write leaves nothing behind.
 """
@@ -28,6 +31,7 @@ from trajcheck.core.files import atomic_write, write_text_atomic
 from trajcheck.core.robot import JOINT_NAMES
 from trajcheck.simulate.errors import RecordingError
 from trajcheck.simulate.recorder import RecordedRun
+from trajcheck.simulate.sensors import Sensors, rotate_into
 
 __all__ = ["FORMATS", "TRUTH_KEY", "run_path", "write_run"]
 
@@ -36,26 +40,15 @@ TRUTH_KEY = "trajcheck.truth"
 TOPIC_JOINTS = "/joint_states"
 TOPIC_ODOM = "/base/odom"
 TOPIC_TRUTH = "/trajcheck/ground_truth"
+TOPIC_WRENCH = ("/l_foot/wrench", "/r_foot/wrench")
+TOPIC_IMU = "/imu"
+FOOT_FRAMES = ("l_foot", "r_foot")
 
 
 def run_path(out_dir: Path, name: str, fmt: str) -> Path:
     """Where `write_run` puts run `name` in format `fmt` (a file, or a folder for ROS2)."""
     suffix = {"bag": ".bag", "parquet": ".parquet", "mcap": "", "db3": ""}[fmt]
     return Path(out_dir) / f"{name}{suffix}" if suffix else Path(out_dir) / f"{name}_{fmt}"
-
-
-def _rotate_into_child(quat: np.ndarray, vec: np.ndarray) -> np.ndarray:
-    """R(quat)^T vec for (M, 4) xyzw and (M, 3): a world vector in the child frame."""
-    x, y, z, w = quat.T
-    R = np.stack(
-        [
-            np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)], -1),
-            np.stack([2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)], -1),
-            np.stack([2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)], -1),
-        ],
-        axis=-2,
-    )
-    return np.einsum("mji,mj->mi", R, vec)
 
 
 def _messages(rec: RecordedRun, store: Stores):
@@ -70,8 +63,8 @@ def _messages(rec: RecordedRun, store: Stores):
     JointState, Odometry = T["sensor_msgs/msg/JointState"], T["nav_msgs/msg/Odometry"]
     String = T["std_msgs/msg/String"]
     names = np.asarray(JOINT_NAMES)
-    lin = _rotate_into_child(rec.base_quat, rec.base_lin_vel)
-    ang = _rotate_into_child(rec.base_quat, rec.base_ang_vel)
+    lin = rotate_into(rec.base_quat, rec.base_lin_vel)
+    ang = rotate_into(rec.base_quat, rec.base_ang_vel)
     cov = np.zeros(36)
     ros1 = store == Stores.ROS1_NOETIC
 
@@ -118,8 +111,50 @@ def _messages(rec: RecordedRun, store: Stores):
                     ),
                 ),
             )
+            if rec.sensors is not None:
+                yield from sensor_messages(i, int(rec.log_ns[i]))
 
+    sensor_messages = _sensor_messages(ts, rec.sensors, header)
     return ts, gen()
+
+
+def _sensor_messages(ts, sensors: Sensors | None, header):
+    """sensor_messages(i, log_ns) -> the (topic, log_ns, message) of sample i's foot wrenches
+    and IMU reading; header(i, frame) makes a header stamped like the joint states."""
+    T = ts.types
+    Vec, Quat = T["geometry_msgs/msg/Vector3"], T["geometry_msgs/msg/Quaternion"]
+    Wrench, WrenchStamped = T["geometry_msgs/msg/Wrench"], T["geometry_msgs/msg/WrenchStamped"]
+    Imu = T["sensor_msgs/msg/Imu"]
+    if sensors is None:
+        return None
+    cov = [np.diag(np.full(3, v)).ravel() for v in sensors.variances]
+
+    def vec(v: np.ndarray):
+        return Vec(x=float(v[0]), y=float(v[1]), z=float(v[2]))
+
+    def messages(i: int, log_ns: int):
+        for f, topic in enumerate(TOPIC_WRENCH):
+            w = sensors.foot_wrench[i, f]
+            msg = WrenchStamped(
+                header=header(i, FOOT_FRAMES[f]), wrench=Wrench(force=vec(w[:3]), torque=vec(w[3:]))
+            )
+            yield topic, log_ns, msg
+        o = sensors.orientation[i]
+        yield (
+            TOPIC_IMU,
+            log_ns,
+            Imu(
+                header=header(i, "pelvis"),
+                orientation=Quat(x=o[0], y=o[1], z=o[2], w=o[3]),
+                orientation_covariance=cov[0],
+                angular_velocity=vec(sensors.angular_velocity[i]),
+                angular_velocity_covariance=cov[1],
+                linear_acceleration=vec(sensors.linear_acceleration[i]),
+                linear_acceleration_covariance=cov[2],
+            ),
+        )
+
+    return messages
 
 
 _TYPES = {
@@ -127,27 +162,40 @@ _TYPES = {
     TOPIC_ODOM: "nav_msgs/msg/Odometry",
     TOPIC_TRUTH: "std_msgs/msg/String",
 }
+_SENSOR_TYPES = {
+    TOPIC_WRENCH[0]: "geometry_msgs/msg/WrenchStamped",
+    TOPIC_WRENCH[1]: "geometry_msgs/msg/WrenchStamped",
+    TOPIC_IMU: "sensor_msgs/msg/Imu",
+}
+
+
+def _types(rec: RecordedRun) -> dict[str, str]:
+    """topic -> message type of the run's topics."""
+    return _TYPES if rec.sensors is None else {**_TYPES, **_SENSOR_TYPES}
 
 
 def _write_ros1(rec: RecordedRun, path: Path) -> None:
     ts, messages = _messages(rec, Stores.ROS1_NOETIC)
     with Writer1(path) as writer:
-        conns = {t: writer.add_connection(t, m, typestore=ts) for t, m in _TYPES.items()}
+        types = _types(rec)
+        conns = {t: writer.add_connection(t, m, typestore=ts) for t, m in types.items()}
         for topic, log_ns, msg in messages:
-            writer.write(conns[topic], log_ns, ts.serialize_ros1(msg, _TYPES[topic]))
+            writer.write(conns[topic], log_ns, ts.serialize_ros1(msg, types[topic]))
 
 
 def _write_ros2(rec: RecordedRun, path: Path, plugin: StoragePlugin) -> None:
     ts, messages = _messages(rec, Stores.ROS2_HUMBLE)
     with Writer2(path, version=9, storage_plugin=plugin) as writer:
         writer.set_custom_data(TRUTH_KEY, rec.truth_json())
-        conns = {t: writer.add_connection(t, m, typestore=ts) for t, m in _TYPES.items()}
+        types = _types(rec)
+        conns = {t: writer.add_connection(t, m, typestore=ts) for t, m in types.items()}
         for topic, log_ns, msg in messages:
-            writer.write(conns[topic], log_ns, ts.serialize_cdr(msg, _TYPES[topic]))
+            writer.write(conns[topic], log_ns, ts.serialize_cdr(msg, types[topic]))
 
 
 def parquet_table(rec: RecordedRun) -> pa.Table:
-    """The wide sample table: t_ns, t, <joint>.position|velocity|effort, base.* columns."""
+    """The wide sample table: t_ns, t, <joint>.position|velocity|effort, base.* columns and,
+    with sensors, l_foot.* / r_foot.* (force, torque) and imu.* columns (SENSORS.md)."""
     cols: dict[str, np.ndarray] = {"t_ns": rec.stamp_ns, "t": rec.stamp_ns * 1e-9}
     for j, name in enumerate(JOINT_NAMES):
         cols[f"{name}.position"] = rec.position[:, j]
@@ -161,8 +209,27 @@ def parquet_table(rec: RecordedRun) -> pa.Table:
     ):
         for k, axis in enumerate(axes):
             cols[f"{prefix}.{axis}"] = arr[:, k]
+    if rec.sensors is not None:
+        cols.update(sensor_columns(rec.sensors))
     table = pa.table(cols)
     return table.replace_schema_metadata({TRUTH_KEY: rec.truth_json()})
+
+
+def sensor_columns(sensors: Sensors) -> dict[str, np.ndarray]:
+    """The sensors as wide columns named like the lake's channels (SENSORS.md)."""
+    cols: dict[str, np.ndarray] = {}
+    for f, foot in enumerate(FOOT_FRAMES):
+        for k, part in enumerate(("force", "torque")):
+            for a, axis in enumerate("xyz"):
+                cols[f"{foot}.{part}.{axis}"] = sensors.foot_wrench[:, f, 3 * k + a]
+    for prefix, arr, axes in (
+        ("imu.orientation", sensors.orientation, "xyzw"),
+        ("imu.angular_velocity", sensors.angular_velocity, "xyz"),
+        ("imu.linear_acceleration", sensors.linear_acceleration, "xyz"),
+    ):
+        for k, axis in enumerate(axes):
+            cols[f"{prefix}.{axis}"] = arr[:, k]
+    return cols
 
 
 def write_run(rec: RecordedRun, out_dir: str | Path, fmt: str) -> Path:

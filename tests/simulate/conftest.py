@@ -81,7 +81,14 @@ def synthetic_run(scenario: Scenario, seconds: float = 2.0, seed: int = 0) -> Ru
     }
     if truth["fault_onset_s"] is not None:
         truth["anomalous_intervals_s"] = [[truth["fault_onset_s"], float(t[-1])]]
-    return RunResult(scenario, seed, t, q, qd, effort, q.copy(), base_pos, quat, lin, ang, truth)
+    # Feet that trade the weight back and forth, with smooth shear and torques.
+    share = 0.5 + 0.4 * np.sin(2 * np.pi * 0.5 * t)
+    wrench = np.zeros((T, 2, 6))
+    wrench[:, 0, 2], wrench[:, 1, 2] = 890.0 * share, 890.0 * (1 - share)
+    wrench[:, :, [0, 1, 3, 4, 5]] = 5.0 * np.sin(3 * t[:, None, None] + phase[:10].reshape(2, 5))
+    return RunResult(
+        scenario, seed, t, q, qd, effort, q.copy(), base_pos, quat, lin, ang, truth, wrench
+    )
 
 
 @pytest.fixture(scope="session")
