@@ -82,13 +82,29 @@ class Balancer:
         )
         return cls(stance, support, rel_ref, rel_ref_v, feet, hips, share)
 
+    def __post_init__(self) -> None:
+        # The per-step loop reads plain floats: numpy's per-element indexing costs more than
+        # the arithmetic (docs/benchmarks.md#simulator).
+        self._rows = list(
+            zip(
+                self.stance.tolist(),
+                self.support.tolist(),
+                self.rel_ref.tolist(),
+                self.rel_ref_v.tolist(),
+                self.share.tolist(),
+                self.feet.tolist(),
+                self.hips.tolist(),
+                strict=True,
+            )
+        )
+
     def step(
         self,
         k: int,
         pelvis_x: float,
         pelvis_vx: float,
-        feet_x: np.ndarray,
-        forces: np.ndarray,
+        feet_x: tuple[float, float],
+        forces: tuple[float, float],
         q_ref: np.ndarray,
         tau_ff: np.ndarray,
         sim_dt: float,
@@ -98,20 +114,22 @@ class Balancer:
         pelvis_x (m), pelvis_vx (m/s): measured; feet_x: (2,) m ankle x; forces: (2,) N normal
         forces on the left and right foot.
         """
-        support = self.support[k]
-        e = pelvis_x - feet_x @ support - self.rel_ref[k]
-        ed = pelvis_vx - self.rel_ref_v[k]
+        stance, (wl, wr), rel_ref, rel_ref_v, share, feet, hips = self._rows[k]
+        e = pelvis_x - feet_x[0] * wl - feet_x[1] * wr - rel_ref
+        ed = pelvis_vx - rel_ref_v
         dF = forces[0] - forces[1]
-        dF_ref = (2 * self.share[k] - 1) * forces.sum() if self.stance[k] == 0 else dF
+        dF_ref = (2 * share - 1) * (forces[0] + forces[1]) if stance == 0 else dF
         self.dz += sim_dt * (FFDC_GAIN * (dF - dF_ref) - self.dz / FFDC_TAU)
         qr = q_ref.copy()
         if abs(self.dz) > 1e-6:
-            hx, hz = self.hips[k]
-            (lx, lz), (rx, rz) = self.feet[k]
+            hx, hz = hips
+            (lx, lz), (rx, rz) = feet
             qr[LEG_PITCH] = (
                 *leg_ik_one(lx - hx, lz + self.dz / 2 - hz),
                 *leg_ik_one(rx - hx, rz - self.dz / 2 - hz),
             )
         tau = tau_ff.copy()
-        tau[ANKLES] += BALANCE_KP * e * support + BALANCE_KD * ed * support
+        u = BALANCE_KP * e + BALANCE_KD * ed
+        tau[ANKLES[0]] += u * wl
+        tau[ANKLES[1]] += u * wr
         return qr, tau

@@ -20,7 +20,6 @@ import scipy.signal
 
 from trajcheck.core.files import atomic_write
 from trajcheck.core.robot import urdf_text
-from trajcheck.simulate import world
 from trajcheck.simulate.bullet import pybullet
 from trajcheck.simulate.controller import EFFORT_LIMITS
 from trajcheck.simulate.gait import GaitParams, GaitPlan, plan_walk
@@ -46,6 +45,19 @@ def cache_dir() -> Path:
     return Path(env) if env else Path.home() / ".cache" / "trajcheck"
 
 
+#: The modules whose code makes the plan and the pass: their bytes key the cache, so a changed
+#: walker regenerates its plans by itself.
+_WALKER_SOURCES = ("gait.py", "feedforward.py", "world.py", "controller.py", "sensors.py")
+
+
+def _walker_digest() -> str:
+    here = Path(__file__).parent
+    digest = hashlib.sha256()
+    for name in _WALKER_SOURCES:
+        digest.update((here / name).read_bytes())
+    return digest.hexdigest()
+
+
 def _key(params: GaitParams) -> str:
     blob = json.dumps(
         {
@@ -53,13 +65,8 @@ def _key(params: GaitParams) -> str:
             "urdf": hashlib.sha256(urdf_text(planar_base=True).encode()).hexdigest(),
             "pybullet": pybullet.getAPIVersion(),
             "numpy": np.__version__,
-            "world": [
-                world.DT,
-                world.SOLVER_ITERATIONS,
-                world.FOOT_FRICTION,
-            ],
+            "walker": _walker_digest(),
             "version": _CACHE_VERSION,
-            "anchor": 1,
         },
         sort_keys=True,
     )

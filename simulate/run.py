@@ -167,21 +167,22 @@ def simulate_run(
                 _apply(world, pending.pop(0))
             q[k], qd[k] = world.joints()
             bpos[k], bquat[k], blin[k], bang[k] = world.base()
-            frames, contacts[k] = world.foot_state()
-            ankle_pos[k] = frames[0][0], frames[1][0]
-            ankle_quat[k] = frames[0][1], frames[1][1]
+            (left, right), (cl, cr), touched = world.foot_state()
+            contacts[k] = cl, cr
+            ankle_pos[k] = left[0], right[0]
+            ankle_quat[k] = left[1], right[1]
             qr, tau_fb = balance.step(
-                k, bpos[k, 0], blin[k, 0], ankle_pos[k, :, 0], contacts[k, :, 0], q_ref[k],
+                k, bpos[k, 0], blin[k, 0], (left[0][0], right[0][0]), (cl[0], cr[0]), q_ref[k],
                 tau_ff[k], DT,
             )  # fmt: skip
+            if box is not None and contact_s is None and box in touched:
+                contact_s = t - DT  # the contact arose during the last step
             effort[k] = pd_torque(q[k], qd[k], qr, qd_ref[k], tau_fb)
             world.torque_control(effort[k])
             for f in pushes:
                 if f.onset_s <= t < f.onset_s + f.duration_s:
                     world.push(np.array([f.value, 0.0, 0.0]))
             world.step()
-            if box is not None and contact_s is None and world.touches(box):
-                contact_s = t
     finally:
         world.close()
 

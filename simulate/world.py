@@ -21,8 +21,13 @@ __all__ = ["DT", "State", "World"]
 
 #: Physics step (s): 1 kHz, as the original Atlas simulator ran.
 DT = 0.001
-SOLVER_ITERATIONS = 100
 FOOT_FRICTION = 1.5
+#: The solver: PyBullet's default 50 iterations, with friction as a pyramid (PyBullet's cone
+#: is the default). Measured on 3-step walks (docs/benchmarks.md#simulator): 50 iterations
+#: with the cone let a stance foot slip 12-15 mm and the walk overshoot by 26-30 %; the
+#: pyramid at 50 iterations slips 6.5 mm (+4.5 %), near 100 iterations with the cone (4 mm,
+#: +1-3 %), which cost 1.5x the step time. Friction anchors changed nothing measurable.
+CONE_FRICTION = 0
 
 
 @dataclass
@@ -47,7 +52,7 @@ class World:
         c.setGravity(0.0, 0.0, -9.81)
         c.setTimeStep(DT)
         c.setPhysicsEngineParameter(
-            numSolverIterations=SOLVER_ITERATIONS, deterministicOverlappingPairs=1
+            deterministicOverlappingPairs=1, enableConeFriction=CONE_FRICTION
         )
         plane = c.createCollisionShape(pybullet.GEOM_PLANE)
         self.ground = c.createMultiBody(0.0, plane)
@@ -74,12 +79,7 @@ class World:
         self.pelvis = by_link["pelvis"]
         self.feet = [by_link["l_foot"], by_link["r_foot"]]
         for foot in ("l_foot", "r_foot"):
-            c.changeDynamics(
-                self.robot,
-                by_link[foot],
-                lateralFriction=FOOT_FRICTION,
-                frictionAnchor=1,
-            )
+            c.changeDynamics(self.robot, by_link[foot], lateralFriction=FOOT_FRICTION)
         # The default motors hold every joint rigidly: release them (torque control from here).
         every = self.base_index + self.joint_index
         c.setJointMotorControlArray(
@@ -103,16 +103,14 @@ class World:
         c.resetJointState(self.robot, self.base_index[1], float(z - self.pelvis_height), 0.0)
         c.resetJointState(self.robot, self.base_index[2], float(pitch), 0.0)
 
-    def joints(self) -> tuple[np.ndarray, np.ndarray]:
-        """Joint positions (J,) rad and velocities (J,) rad/s."""
+    def joints(self) -> tuple[list[float], list[float]]:
+        """Joint positions (J,) rad and velocities (J,) rad/s, as lists (rows to store)."""
         # The hot per-step calls go to pybullet directly: the client wrapper's attribute
         # lookup costs as much as the call itself.
         states = pybullet.getJointStates(self.robot, self.joint_index, physicsClientId=self._id)
-        q = np.fromiter((s[0] for s in states), float, len(states))
-        qd = np.fromiter((s[1] for s in states), float, len(states))
-        return q, qd
+        return [s[0] for s in states], [s[1] for s in states]
 
-    def base(self) -> tuple[np.ndarray, ...]:
+    def base(self) -> tuple[tuple[float, ...], ...]:
         """Pelvis position (3,) m, quaternion (4,) xyzw, linear (3,) m/s, angular (3,) rad/s."""
         s = pybullet.getLinkState(
             self.robot,
@@ -121,19 +119,25 @@ class World:
             computeForwardKinematics=1,
             physicsClientId=self._id,
         )
-        return tuple(np.asarray(v, dtype=float) for v in (s[4], s[5], s[6], s[7]))
+        return s[4], s[5], s[6], s[7]
 
-    def foot_state(self) -> tuple[tuple, tuple]:
-        """The feet now: (frames, contacts), left then right. frames: per foot the ankle's
-        (position (3,) m, quaternion (4,) xyzw) in the world (the foot link frame); contacts:
-        per foot `sensors.contact_sums` over every body touching it (N, N m, world frame)."""
+    def foot_state(self) -> tuple[tuple, list[tuple[float, ...]], set[int]]:
+        """The feet and the robot's contacts now: (frames, contacts, touched).
+
+        frames: per foot (left, right) the ankle's (position (3,) m, quaternion (4,) xyzw) in
+        the world (the foot link frame); contacts: per foot `sensors.contact_sums` over every
+        body touching it (N, N m, world frame); touched: the bodies any robot link touches.
+        One contact query for the whole robot, split by link.
+        """
         states = pybullet.getLinkStates(self.robot, self.feet, physicsClientId=self._id)
-        get = pybullet.getContactPoints
-        contacts = tuple(
-            contact_sums(get(bodyA=self.robot, linkIndexA=foot, physicsClientId=self._id))
-            for foot in self.feet
-        )
-        return ((states[0][4], states[0][5]), (states[1][4], states[1][5])), contacts
+        points = pybullet.getContactPoints(bodyA=self.robot, physicsClientId=self._id)
+        left, right = self.feet
+        contacts = [
+            contact_sums([cp for cp in points if cp[3] == left]),
+            contact_sums([cp for cp in points if cp[3] == right]),
+        ]
+        touched = {cp[2] for cp in points}
+        return ((states[0][4], states[0][5]), (states[1][4], states[1][5])), contacts, touched
 
     def link_com_positions(self) -> tuple[np.ndarray, np.ndarray]:
         """CoM of every robot link in the world (L, 3) m and their masses (L,) kg (PyBullet's)."""
@@ -211,10 +215,6 @@ class World:
         c.changeDynamics(body, -1, lateralFriction=FOOT_FRICTION)
         self.obstacles.append(body)
         return body
-
-    def touches(self, body: int) -> bool:
-        """Whether the robot is in contact with `body` now."""
-        return len(self.client.getContactPoints(self.robot, body)) > 0
 
     def push(self, force: np.ndarray) -> None:
         """Apply force (3,) N at the pelvis CoM for the next step (world frame)."""

@@ -1,18 +1,21 @@
 """Simulator speed and the full-length acceptance numbers (on demand: `make bench`).
 
-Speed is compared with a peer measured in the same process: bare PyBullet steps of the same
-world (no controller, no recording), so the ratio says what the controller and the logging
-cost on top of physics, whatever the machine.
+Speed is compared with the issue's peer measured in the same process: the bare PyBullet loop
+of the same robot (fixed base, default solver, numpy PD torques every 1 ms step), so the ratio
+says what the walker costs on top of physics, whatever the machine.
 """
 
 from __future__ import annotations
 
 import os
+import tempfile
 import time
+from pathlib import Path
 
 import numpy as np
 import torch
 
+from trajcheck.core.robot import urdf_text
 from trajcheck.simulate import (
     JOINT_NAMES,
     CenterOfMass,
@@ -22,30 +25,57 @@ from trajcheck.simulate import (
     simulate_run,
     write_run,
 )
+from trajcheck.simulate.bullet import direct_client, pybullet
+from trajcheck.simulate.controller import KD, KP
 from trajcheck.simulate.feedforward import nominal
-from trajcheck.simulate.world import World
+from trajcheck.simulate.world import DT
 
 
-def _bare_steps(n: int) -> float:
-    """Seconds per physics step of the standing robot under constant torques."""
+def _bare_loop(seconds: float) -> float:
+    """Wall seconds of the issue's peer: the same robot on a fixed base (pelvis held at the
+    standing height, feet on the ground), PyBullet's default solver, PD torques to the rest
+    pose computed in numpy every 1 ms step, for `seconds` of simulation."""
     nom = nominal(load_scenario("normal").gait_params())
-    world = World(nom.plan.params.pelvis_height)
+    c = direct_client()
+    c.setGravity(0.0, 0.0, -9.81)
+    c.setTimeStep(DT)
+    c.createMultiBody(0.0, c.createCollisionShape(pybullet.GEOM_PLANE))
+    with tempfile.TemporaryDirectory() as scratch:
+        path = Path(scratch) / "robot.urdf"
+        path.write_text(urdf_text(), encoding="utf-8")
+        robot = c.loadURDF(
+            str(path),
+            [0.0, 0.0, nom.plan.params.pelvis_height],
+            useFixedBase=True,
+            flags=pybullet.URDF_USE_INERTIA_FROM_FILE,
+        )
+    by_name = {c.getJointInfo(robot, i)[1].decode(): i for i in range(c.getNumJoints(robot))}
+    index = [by_name[n] for n in JOINT_NAMES]
+    q_ref = nom.plan.q[0]
+    for i, value in zip(index, q_ref, strict=True):
+        c.resetJointState(robot, i, float(value))
+    c.setJointMotorControlArray(robot, index, pybullet.VELOCITY_CONTROL, forces=[0.0] * len(index))
+    cid = c._client
     try:
-        world.reset(nom.plan.q[0], nom.plan.base[0])
-        tau = nom.tau_ff[0]
-        best = float("inf")
-        for _ in range(3):  # the best of three chunks: the machine may be shared
-            start = time.perf_counter()
-            for _ in range(n):
-                world.torque_control(tau)
-                world.step()
-            best = min(best, (time.perf_counter() - start) / n)
-        return best
+        start = time.perf_counter()
+        for _ in range(round(seconds / DT)):
+            states = pybullet.getJointStates(robot, index, physicsClientId=cid)
+            q = np.array([s[0] for s in states])
+            qd = np.array([s[1] for s in states])
+            tau = KP * (q_ref - q) - KD * qd
+            pybullet.setJointMotorControlArray(
+                robot, index, pybullet.TORQUE_CONTROL, forces=tau.tolist(), physicsClientId=cid
+            )
+            pybullet.stepSimulation(physicsClientId=cid)
+        return time.perf_counter() - start
     finally:
-        world.close()
+        c.disconnect()
 
 
-def test_bench_real_time_factor(tmp_path):
+def test_bench_walk_against_bare_physics(tmp_path):
+    """A 10 s walk and the bare loop for the same 10 s, alternated in one process, best of
+    several (the machine is shared): the ratio is what the controller, the balance loops, the
+    sensors and the solver settings cost on top of physics (goal <= 1.5x)."""
     torch.set_num_threads(1)  # one core, as each worker of `--jobs` gets
     sc = load_scenario("normal")
     t0 = time.perf_counter()
@@ -53,26 +83,24 @@ def test_bench_real_time_factor(tmp_path):
     print(
         f"\nnominal plan + feed-forward pass (once, then cached): {time.perf_counter() - t0:.2f} s"
     )
-    peer = _bare_steps(1000)
-    walls = []
-    for _ in range(2):
+    walks, bares = [], []
+    run = None
+    for _ in range(4):
         t0 = time.perf_counter()
         run = simulate_run(sc, run_seed(0, 0))
-        walls.append(time.perf_counter() - t0)
-    wall = min(walls)
-    sim_s = run.t[-1]
-    per_step = wall / len(run.t)
-    print(f"simulate_run: {sim_s:.2f} s simulated in {wall:.2f} s wall")
-    print(f"  real-time factor {sim_s / wall:.2f}x (goal >= 3.33x: 10 s in <= 3 s)")
-    print(f"  per step {per_step * 1e3:.3f} ms vs bare physics {peer * 1e3:.3f} ms: "
-          f"ratio {per_step / peer:.2f}")  # fmt: skip
-    print(f"  a 10 s run would take {10.0 * per_step / 0.001:.2f} s here; load {os.getloadavg()}")
+        walks.append(time.perf_counter() - t0)
+        bares.append(_bare_loop(run.t[-1]))
+    assert run is not None
+    walk, bare = min(walks), min(bares)
+    print(f"walk: {run.t[-1]:.2f} s simulated in {walk:.2f} s wall (best of {len(walks)})")
+    print(f"bare loop, same robot, same {run.t[-1]:.2f} s: {bare:.2f} s")
+    print(f"  ratio walk / bare {walk / bare:.2f} (goal <= 1.5); load {os.getloadavg()}")
     rec = record(run, None, np.random.default_rng(0))
     for fmt in ("parquet", "bag", "mcap", "db3"):
         t0 = time.perf_counter()
         write_run(rec, tmp_path, fmt)
         dt = time.perf_counter() - t0
-        print(f"  record+write {fmt:7s}: {dt:.2f} s ({dt / wall:.2f} of the simulation)")
+        print(f"  record+write {fmt:7s}: {dt:.2f} s ({dt / walk:.2f} of the simulation)")
 
 
 def _rms(x: np.ndarray) -> float:

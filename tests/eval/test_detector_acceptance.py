@@ -100,8 +100,11 @@ def test_verdicts_attribution_and_fall_timing(
         if row["scenario"] == "knee_degraded":
             assert any(c.startswith("l_leg_") for c in top), (row["scenario"], top)
         if row["scenario"] == "trip_fall":
+            # The anomaly begins at the trip's contact (the truth's fault onset), before the
+            # base leaves its band (the fall start): flagged between the two, +-0.3 s.
             assert np.isfinite(row["fall_start_s"])
-            assert abs(got.loc[rid, "first_anomaly_s"] - row["fall_start_s"]) <= 0.3
+            first = got.loc[rid, "first_anomaly_s"]
+            assert row["fault_onset_s"] - 0.3 <= first <= row["fall_start_s"] + 0.3
 
 
 @pytest.mark.parametrize("how", ["dropout", "shift", "truncate", "rate"])
