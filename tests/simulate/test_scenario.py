@@ -23,6 +23,24 @@ def test_the_four_shipped_scenarios():
     assert [(f.kind, f.step, f.height_m) for f in trip.faults] == [("trip", 4, 0.06)]
 
 
+def test_the_shipped_sensor_and_onset_scenarios():
+    bias = load_scenario("encoder_bias")
+    assert [(f.kind, f.joint, f.value, f.onset_s) for f in bias.faults] == [
+        ("encoder_bias", "l_leg_kny", 0.02, 0.0)
+    ]
+    gain = load_scenario("effort_gain")
+    assert [(f.kind, f.joint, f.value) for f in gain.faults] == [("effort_gain", "r_leg_kny", 1.25)]
+    late = load_scenario("knee_degraded_onset")
+    knee = load_scenario("knee_degraded")
+    assert [(f.kind, f.joint, f.value) for f in late.faults] == [
+        (f.kind, f.joint, f.value) for f in knee.faults
+    ]
+    # Mid-walk: after the first stand and two steps, before the closing step.
+    p = late.gait_params()
+    assert {f.onset_s for f in late.faults} == {5.0}
+    assert p.stand_start_s + 2 * (p.double_s + p.single_s) < 5.0 < p.duration_s - p.stand_end_s
+
+
 def test_a_path_works_like_a_name(tmp_path):
     path = tmp_path / "mine.toml"
     path.write_text('name = "mine"\nsteps = 2\n[recording]\nrate_hz = 200\n', encoding="utf-8")
@@ -157,7 +175,10 @@ BAD = [
 
 
 def test_unknown_scenario_name_lists_the_shipped_ones():
-    with pytest.raises(ScenarioError, match=r"no shipped scenario.*knee_degraded, mass_x3, normal"):
+    with pytest.raises(
+        ScenarioError,
+        match=r"no shipped scenario.*knee_degraded, knee_degraded_onset, mass_x3, normal",
+    ):
         load_scenario("nope")
 
 
