@@ -43,6 +43,10 @@ __all__ = [
 #: -log of the floor of p (1e-300), as `local_stats.predictive_score` floors it.
 LOG_P_FLOOR = -math.log(1e-300)
 
+# numba's cache (cache=True) keys a compiled function on its own file only: kernel.py's
+# compiled score_samples inlines these functions and constants, so after changing them here,
+# touch kernel.py (or remove eval/detect/__pycache__/*.nb*) or it keeps the old ones.
+
 #: Grid steps in mu = log(1/m + U0) and in sqrt(q); smallest m on the table (below: exact).
 #: mu is uniform in log(1/m) where the law's shape changes (q ~ m / 2 for q up to 700) and
 #: linear in 1/m near m = infinity (the first row), where the law is smooth in 1/m.
