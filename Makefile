@@ -23,7 +23,7 @@ endef
 
 $(STAMP): pyproject.toml
 	$(venv_and_torch)
-	$(PY) -m pip install --quiet -e ".[dev,ray,baselines]"
+	$(PY) -m pip install --quiet -e ".[dev,ray,baselines,physics]"
 	touch $@
 
 $(DEMO_STAMP): pyproject.toml

@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from trajcheck.ingest import com as com_mod
+from trajcheck.ingest import dynamics
 from trajcheck.ingest.bag import BagRun, BagTopics
 from trajcheck.ingest.channels import Piece, lake_channels
 from trajcheck.ingest.clean import null_invalid, sort_dedupe
@@ -104,6 +105,7 @@ class _Options:
     labels: dict[str, str] = field(default_factory=dict)
     topics: BagTopics = field(default_factory=BagTopics)
     recover: bool = True
+    residuals: bool = False
 
 
 def ingest_paths(
@@ -123,6 +125,7 @@ def ingest_paths(
     topics: BagTopics | None = None,
     urdf: str | Path | None = None,
     recover: bool = True,
+    residuals: bool = False,
 ) -> IngestReport:
     """Ingest bags and Parquet files (files, folders searched recursively, globs) into `lake`.
 
@@ -140,6 +143,10 @@ def ingest_paths(
     recover: read the complete messages of a ROS1 bag or MCAP file that rosbags cannot open
         (cut off: no index, no footer) by a sequential scan, noting it (`ingest.recover`);
         False refuses such files.
+    residuals: also compute the torque residual channels `<joint>.residual` where the CoM is
+        computed for the shipped robot, the source carries the base pose and pinocchio is
+        installed (the `physics` extra; docs/method.md §7.1). Off by default: with 6 training
+        runs their normal band is too narrow (a trip walk alarms 2.3 s before its fall).
 
     A lake that cannot be written (read-only, full) fails each source that needs writing
     with a `LakeWriteError` line; sources already in it are still skipped.
@@ -160,6 +167,7 @@ def ingest_paths(
         labels=check_labels(labels),
         topics=topics or BagTopics(),
         recover=recover,
+        residuals=residuals,
     )
     found = discover(paths, follow_links=follow_links)
     report = IngestReport()
@@ -346,16 +354,18 @@ class _Staging:
     writer: RunWriter | None = None
     profile: RobotProfile | None = None
     with_com: bool = False
+    with_residuals: bool = False
     frame: str | None = None
     n_sensors: int = 0
     reported: np.ndarray | None = None  # (J,) joints with a position so far (CoM runs)
+    sensor_names: tuple[str, ...] = ()
 
     def stage(self) -> tuple[RunWriter, RobotProfile]:
         """Clean and stage every piece; the run's writer and profile. SourceError when empty."""
         for raw in self.run.pieces:
             writer, profile = self.writer, self.profile
             if writer is None or profile is None:
-                writer, profile = self._open()
+                writer, profile = self._open(raw.base is not None)
             piece = sort_dedupe(null_invalid(raw, self.counts), self.counts)
             if len(piece) == 0:
                 continue
@@ -370,6 +380,9 @@ class _Staging:
                 if sensors is None:
                     sensors = np.full((len(piece), self.n_sensors), np.nan)
                 values = np.concatenate([values, sensors], axis=1)
+            if self.with_residuals:  # docs/method.md §7.1
+                res = dynamics.piece_residuals(piece, profile.joint_names, self.sensor_names)
+                values = np.concatenate([values, res], axis=1)
             writer.write_piece(piece.t_ns, values)
         if self.writer is None or self.profile is None or self.writer.n_rows == 0:
             dropped = self.run.dropped + self.counts
@@ -382,7 +395,7 @@ class _Staging:
             self.run.notes.append(note)
         return self.writer, self.profile
 
-    def _open(self) -> tuple[RunWriter, RobotProfile]:
+    def _open(self, has_base: bool) -> tuple[RunWriter, RobotProfile]:
         profile = _profile(self.run)
         if not profile.joint_names:
             raise SourceError(
@@ -391,7 +404,19 @@ class _Staging:
         self.with_com = self.opts.com and profile.has_com
         sensors = self.run.sensors_of()
         self.n_sensors = len(sensors)
+        self.sensor_names = tuple(sensors)
         channels = lake_channels(profile.joint_names, com=self.with_com, sensors=sensors)
+        # Torque residuals need the robot's dynamics (the known robot, as for the CoM), the
+        # base pose and pinocchio (the `physics` extra).
+        self.with_residuals = (
+            self.opts.residuals
+            and self.with_com
+            and has_base
+            and dynamics.describes(profile.joint_names)
+            and dynamics.available()
+        )
+        if self.with_residuals:
+            channels += dynamics.residual_channels(profile.joint_names)
         self.writer = RunWriter(self.lake.path, self.run.run_id, channels, hook=self.opts.hook)
         self.profile = profile
         return self.writer, profile

@@ -22,6 +22,7 @@ from trajcheck.eval.detect.alignment import (
     REGISTER_FINE_S,
     REGISTER_SUBSAMPLE,
 )
+from trajcheck.eval.detect.attribution import alarm_rows, top_joints
 from trajcheck.eval.detect.calibration import first_alarm, run_mean_statistic, run_statistic
 from trajcheck.eval.detect.curve import GridCurve
 from trajcheck.eval.detect.kernel import register_cost, score_samples
@@ -322,7 +323,9 @@ def score_frame(
         "unknown" where the model has too little support), in each run's time order.
       runs: one row per run: run_id, verdict, statistic (max of the two run statistics over
         their thresholds), threshold (1.0: the scale of `statistic`), first_anomaly_s (seconds
-        on the run's t, NaN if none), top_channels (list of channel names), reason (why the
+        on the run's t, NaN if none), top_channels (list of channel names), top_joints
+        (joint names, most likely cause first; docs/method.md §7) and top_joint_scores (the
+        score of each), reason (why the
         verdict is what it is where there is something to say, e.g. the model channels null in
         most of the run's samples, which make a run without an alarm unknown; else None), offset_s,
         n_samples, known_fraction, statistic_window / threshold_window (short-window
@@ -421,6 +424,8 @@ def _run_row(
     missing = missing_channels(null_fraction, det.min_known_fraction)
     verdict = run_verdict(anomalous, known_fraction, det.min_known_fraction, missing)
     top_channels, _ = _attribution(rs, det.channels_, anomalous, top)
+    rows = alarm_rows(rs.label, rs.score, anomalous)
+    joints, joint_scores = top_joints(rs.channel_excess, det.channels_, rows, t, top)  # §7
     return {
         "run_id": run_id,
         "verdict": verdict,
@@ -428,6 +433,8 @@ def _run_row(
         "threshold": 1.0,
         "first_anomaly_s": _first_anomaly(det, t, rs, thr_w, anomalous),
         "top_channels": top_channels,
+        "top_joints": joints,
+        "top_joint_scores": joint_scores,
         "reason": verdict_reason(verdict, known_fraction, det.min_known_fraction, missing),
         "offset_s": rs.offset_s,
         "n_samples": len(t),
@@ -462,6 +469,8 @@ _RUN_COLUMNS = (
     "threshold",
     "first_anomaly_s",
     "top_channels",
+    "top_joints",
+    "top_joint_scores",
     "reason",
     "offset_s",
     "n_samples",

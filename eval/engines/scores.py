@@ -122,6 +122,8 @@ RUNS_SCHEMA = pa.schema(
         ("threshold", pa.float64()),
         ("first_anomaly_s", pa.float64()),
         ("top_channels", pa.list_(pa.string())),
+        ("top_joints", pa.list_(pa.string())),  # most likely cause first (docs/method.md §7)
+        ("top_joint_scores", pa.list_(pa.float64())),
         ("reason", pa.string()),  # why the verdict is unknown (missing channels, ...), or null
         ("offset_s", pa.float64()),
         ("n_samples", pa.int64()),

@@ -163,6 +163,10 @@ def flagged_figures(
     for r in flagged[:max_runs]:
         samples = scores.samples[scores.samples["run_id"] == r["run_id"]]
         channels = figure_channels(r, samples, truth.get(r["run_id"]), max_channels)
+        # The evidence for the joint named first: its torque residual against its band (§7.2).
+        joints = r.get("top_joints") or []
+        if channels and joints and f"{joints[0][0]}.residual" not in channels:
+            channels = [*channels, f"{joints[0][0]}.residual"]
         if not channels:
             continue
         figure = run_figure(r, samples, source, channels, offsets.get(r["run_id"]))

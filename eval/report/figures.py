@@ -32,7 +32,7 @@ __all__ = [
 ]
 
 #: Units by channel suffix; CoM channels are `com.x|y|z` (m) and `com.vx|vy|vz` (m/s).
-_UNITS = {"position": "rad", "velocity": "rad/s", "effort": "N m"}
+_UNITS = {"position": "rad", "velocity": "rad/s", "effort": "N m", "residual": "N m"}
 
 #: Shading of flagged spans: light enough that the curves stay visible through it.
 _SPAN = {"color": "tab:red", "alpha": 0.13, "lw": 0}

@@ -6,10 +6,11 @@ so `--json` and the files never disagree.
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable, Mapping, Sequence
 from typing import Any
 
 from trajcheck.core.jsonio import to_json
+from trajcheck.eval.detect.attribution import TIE_RATIO
 from trajcheck.eval.detect.labels import ANOMALOUS, NORMAL, VERDICTS
 from trajcheck.eval.report.metrics import RunTruth, evaluate
 from trajcheck.eval.report.scores import Scores
@@ -111,6 +112,7 @@ def _run_rows(
                 "top_channels": [
                     str(c) for c in (r["top_channels"] if r["top_channels"] is not None else [])
                 ],
+                "top_joints": _top_joints(r),
                 "reason": _text_or_none(r.get("reason")),
                 "truth": None if tr is None else (ANOMALOUS if tr.anomalous else NORMAL),
                 "fault_onset_s": None if tr is None else tr.onset_s,
@@ -119,6 +121,29 @@ def _run_rows(
         )
     rows.sort(key=lambda x: (x["scenario"], x["run_id"]))
     return rows
+
+
+def joint_ranking(top: Sequence[Sequence[object]]) -> str:
+    """The joints most likely at fault with their evidence, "l_leg_kny (412), l_leg_hpy (35)";
+    joints within the attribution's tie ratio of the first are marked "not told apart"
+    (docs/method.md §7.4). top: [[joint, score], ...], most likely first."""
+    if not top:
+        return ""
+    shown = [f"{j} ({s:.0f})" if isinstance(s, int | float) else str(j) for j, s in top[:3]]
+    first = top[0][1]
+    tied = [j for j, s in top[1:] if isinstance(s, int | float) and isinstance(first, int | float)
+            and s >= TIE_RATIO * first]  # fmt: skip
+    note = f"; not told apart from {', '.join(tied)}" if tied else ""
+    return ", ".join(shown) + note
+
+
+def _top_joints(r: Mapping[str, Any]) -> list[list[object]]:
+    """[[joint, score], ...] of a SCORES run row (docs/method.md §7.2); [] where it has none
+    (a baseline's row, an older SCORES)."""
+    names, scores = r.get("top_joints"), r.get("top_joint_scores")
+    if names is None or scores is None:
+        return []
+    return [[str(j), finite_or_none(s)] for j, s in zip(names, scores, strict=False)]
 
 
 def _text_or_none(value: object) -> str | None:
@@ -184,6 +209,7 @@ RUN_HEADERS = [
     "x threshold",
     "first anomaly (s)",
     "top channels",
+    "top joints",
     "truth",
     "reason",
     "run id",
@@ -304,6 +330,7 @@ def run_table(summary: Mapping[str, Any]) -> list[list[str]]:
                 times_threshold(r["statistic"], r["threshold"]),
                 first,
                 "" if r["verdict"] == NORMAL else ", ".join(r["top_channels"][:3]),
+                "" if r["verdict"] == NORMAL else joint_ranking(r.get("top_joints") or []),
                 truth,
                 r["reason"] or "",
                 r["run_id"],
