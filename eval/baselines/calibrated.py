@@ -6,17 +6,19 @@ docs/method.md §6): the calibration parameters and their defaults (`CALIBRATION
 from `Detector`'s signature), the same minimum number of training runs (`MIN_TRAINING_RUNS`),
 channels standardised by the pooled training mean and sd, the windowed run statistic
 (`run_statistic`: max over time of the mean capped score over `smooth_s`, 1 = the sample
-threshold), a run threshold from leave-one-run-out statistics (`threshold_from_loo`, with
-`loo_margin`), the first alarm (`first_alarm`) and the verdict and label vocabulary.
+threshold), the run threshold rule on leave-one-run-out statistics (`calibrate_runs`, with
+`run_rule` and `loo_margin`: conformal rank where R allows the rate, else parametric, the rule
+and the rate it delivers recorded in `calibration_`), the first alarm (`first_alarm`) and the
+verdict and label vocabulary.
 
 How it differs from the detector, exactly:
 - sample scores: one score per sample (the method's overall score), not one per joint group,
   so the run statistic has no max over groups; the per-sample threshold is the empirical
   (1 - sample_alpha) quantile of the pooled leave-one-run-out training scores (the baselines
   have no distribution theory for a predictive quantile);
-- run statistics: only the windowed statistic, not the whole-run mean as well; so the whole
-  `false_alarm_rate` goes to that one statistic, where the detector gives half to each of its
-  two (Bonferroni). The run-level rate aimed at is the same;
+- run statistics: only the windowed statistic, not the whole-run mean as well; the rule is
+  the detector's with one statistic (the conformal rank of the LOO values, or the log-normal
+  predictive bound), so the run-level rate aimed at, and what is promised of it, are the same;
 - scale: `statistic` and `threshold` in the runs frame are the windowed statistic and its
   threshold (the detector reports its statistics over their thresholds, threshold 1);
 - first alarm: only from the windowed statistic (the detector has a rule for runs flagged by
@@ -38,7 +40,12 @@ import pandas as pd
 
 from trajcheck.eval.baselines.methods import Method, make_method
 from trajcheck.eval.baselines.resample import grid_of, resample, to_samples
-from trajcheck.eval.detect.calibration import first_alarm, run_statistic, threshold_from_loo
+from trajcheck.eval.detect.calibration import (
+    RunCalibration,
+    calibrate_runs,
+    first_alarm,
+    run_statistic,
+)
 from trajcheck.eval.detect.estimator import MIN_TRAINING_RUNS, Detector
 from trajcheck.eval.detect.labels import ANOMALOUS, NORMAL, UNKNOWN, run_verdict
 from trajcheck.eval.errors import BaselineDataError, NotFittedError
@@ -56,6 +63,7 @@ __all__ = [
 CALIBRATION_PARAMS = (
     "sample_alpha",
     "false_alarm_rate",
+    "run_rule",
     "loo_margin",
     "smooth_s",
     "cap",
@@ -95,7 +103,7 @@ class _Scored:
     per_channel: np.ndarray | None  # (N, C)
 
 
-def calibration_defaults() -> dict[str, float]:
+def calibration_defaults() -> dict[str, Any]:
     """`Detector`'s defaults of the `CALIBRATION_PARAMS`: the one place they are set."""
     params = inspect.signature(Detector).parameters
     return {name: params[name].default for name in CALIBRATION_PARAMS}
@@ -106,13 +114,15 @@ class CalibratedBaseline:
 
     method: "stumpy-mp", "dtw-nn" or "pyod-lof"; params: its keyword parameters.
     rate_hz: the uniform grid the method sees, Hz. calibration: any of `CALIBRATION_PARAMS`
-    (sample_alpha, false_alarm_rate, loo_margin, smooth_s in s, cap, min_known_fraction), as in
+    (sample_alpha, false_alarm_rate, run_rule, loo_margin, smooth_s in s, cap,
+    min_known_fraction), as in
     `trajcheck.eval.detect.Detector` and with its defaults (pass the detector's values).
     """
 
     # Set from `calibration_defaults()` and the keyword arguments (see CALIBRATION_PARAMS).
     sample_alpha: float
     false_alarm_rate: float
+    run_rule: str
     loo_margin: float
     smooth_s: float
     cap: float
@@ -124,7 +134,7 @@ class CalibratedBaseline:
         method: str,
         params: dict[str, Any] | None = None,
         rate_hz: float = 25.0,
-        **calibration: float,
+        **calibration: Any,
     ) -> None:
         unknown = sorted(set(calibration) - set(CALIBRATION_PARAMS))
         if unknown:
@@ -187,9 +197,13 @@ class CalibratedBaseline:
                 for (_, t, _), s in zip(runs, loo, strict=True)
             ]
         )
-        self.threshold_ = threshold_from_loo(
-            self.loo_statistics_, self.false_alarm_rate, self.loo_margin
+        self.calibration_: RunCalibration = calibrate_runs(
+            self.loo_statistics_[:, None],
+            self.false_alarm_rate,
+            rule=self.run_rule,
+            margin=self.loo_margin,
         )
+        self.threshold_ = self.calibration_.thresholds[0]
         self.method_ = self._new().fit(grids)
         return self
 

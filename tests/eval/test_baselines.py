@@ -93,6 +93,9 @@ def test_each_method_flags_the_amplified_channel_and_passes_normal_runs(
     # log-normal predictive bound exp(m + t_5(0.95) sd sqrt(1 + 1/6)).
     assert base.loo_statistics_.shape == (6,)
     assert base.threshold_ == threshold_from_loo(base.loo_statistics_, 0.05, 1.0)
+    assert base.calibration_.rule == "parametric"
+    assert base.calibration_.rate == 0.05
+    assert base.calibration_.runs_for_guarantee == 19
     logs = np.log(base.loo_statistics_)
     bound = np.exp(logs.mean() + stats.t.ppf(0.95, 5) * logs.std(ddof=1) * np.sqrt(7 / 6))
     assert base.threshold_ == pytest.approx(bound, rel=1e-12)
