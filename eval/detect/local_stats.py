@@ -40,8 +40,11 @@ _CHUNK = 20_000
 #: A distance below -this (rounding aside) is not a distance: its score is unknown, not 0.
 _NEGATIVE_D2 = 1e-9
 
-#: Tail probabilities at which the leave-one-out tail table is kept: 8 per decade, 1 .. 1e-6.
-TAIL_KNOTS = 10.0 ** (-np.arange(49) / 8.0)
+#: Tail probabilities at which the leave-one-out tail table is kept: 8 per decade (uniform in
+#: log p), from 1 down to 1e-300, where p is floored: the leave-one-out samples of a gait group
+#: reach far past the model's 1e-6 (a run ending in another posture), and a table that stopped
+#: there put every alpha below its last share on the model's own tail (docs/method.md §5.5).
+TAIL_KNOTS = 10.0 ** (-np.arange(2401) / 8.0)
 
 __all__ = [
     "TAIL_KNOTS",
@@ -429,10 +432,13 @@ def tail_counts(score: np.ndarray, beta: float) -> tuple[np.ndarray, np.ndarray]
     score: (N, G) sample scores log(p) / log(beta) of one run, NaN = unknown. Returns
     (counts (G, J), known (G,)); the counts of several runs add up (leave-one-out: subtract).
     """
-    limit = np.log(TAIL_KNOTS) / np.log(beta)  # p <= knot  <=>  score >= limit
-    sc = np.nan_to_num(score, nan=-np.inf)
-    counts = (sc[:, :, None] >= limit[None, None, :] - 1e-12).sum(0)
-    return counts, np.isfinite(score).sum(0)
+    limit = np.log(TAIL_KNOTS) / np.log(beta) - 1e-12  # p <= knot  <=>  score >= limit
+    known = np.isfinite(score)
+    counts = np.empty((score.shape[1], TAIL_KNOTS.size), dtype=np.int64)
+    for g in range(score.shape[1]):
+        ranked = np.sort(score[known[:, g], g])
+        counts[g] = ranked.size - np.searchsorted(ranked, limit, side="left")
+    return counts, known.sum(0)
 
 
 def tail_table(counts: np.ndarray, known: np.ndarray) -> np.ndarray:

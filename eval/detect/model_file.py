@@ -31,7 +31,7 @@ from safetensors.torch import save as st_save
 from trajcheck.core.files import write_bytes_atomic
 from trajcheck.eval.detect.calibration import RunCalibration
 from trajcheck.eval.detect.curve import GridCurve
-from trajcheck.eval.detect.local_stats import LocalStats
+from trajcheck.eval.detect.local_stats import TAIL_KNOTS, LocalStats
 from trajcheck.eval.errors import DetectorFileError
 from trajcheck.model.io import content_digest
 
@@ -41,7 +41,7 @@ if TYPE_CHECKING:
 __all__ = ["FORMAT", "FORMAT_VERSION", "load", "save", "to_bytes"]
 
 FORMAT = "trajcheck.detector"
-FORMAT_VERSION = 4
+FORMAT_VERSION = 5
 _KEY = "trajcheck.detector"
 
 
@@ -232,6 +232,11 @@ def load(path: Path, *, device: str | torch.device | None = None) -> Detector:
         raise DetectorFileError(
             f"{path}: header lists {len(det.channels_)} channels but the tensors hold "
             f"{det.curve_.value.shape[1]}"
+        )
+    if tuple(det.stats_.tail.shape) != (len(det.groups_), TAIL_KNOTS.size):
+        raise DetectorFileError(
+            f"{path}: tail table of shape {tuple(det.stats_.tail.shape)}, expected "
+            f"({len(det.groups_)}, {TAIL_KNOTS.size}) (groups, tail knots)"
         )
     det.rebuild()
     return det

@@ -338,13 +338,20 @@ def test_bad_model_files_are_refused(tmp_path, trained: Detector) -> None:
     newer_msg = f"version {FORMAT_VERSION + 1}, this trajcheck reads version {FORMAT_VERSION};"
     with pytest.raises(DetectorFileError, match=newer_msg):
         Detector.load(newer)
-    del tensors["stats.cov"]
+    cov = tensors.pop("stats.cov")
     head["format_version"] = FORMAT_VERSION
     head["sha256"] = digest(tensors, head)  # a consistent file that lacks a tensor
     broken = tmp_path / "broken.safetensors"
     save_file(tensors, str(broken), metadata={"trajcheck.detector": json.dumps(head)})
     with pytest.raises(DetectorFileError, match="incomplete detector file"):
         Detector.load(broken)
+    tensors["stats.cov"] = cov
+    tensors["stats.tail"] = tensors["stats.tail"][:, :49].contiguous()  # a table of 1 .. 1e-6
+    head["sha256"] = digest(tensors, head)
+    short = tmp_path / "short.safetensors"
+    save_file(tensors, str(short), metadata={"trajcheck.detector": json.dumps(head)})
+    with pytest.raises(DetectorFileError, match=r"tail table of shape \(\d+, 49\), expected"):
+        Detector.load(short)
 
 
 def _tensor_span(raw: bytes, name: str) -> tuple[int, int]:

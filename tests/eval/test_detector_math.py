@@ -507,3 +507,27 @@ def test_tail_table_maps_p_to_the_share_of_leave_one_out_samples_as_extreme(
     # With nothing known the table is the identity.
     ident = tail_table(np.zeros((1, TAIL_KNOTS.size)), np.array([0]))
     np.testing.assert_allclose(ident[0], np.log(TAIL_KNOTS))
+
+
+def test_tail_table_holds_where_the_model_is_off_by_far_more_than_its_last_decades(
+    rng: np.random.Generator,
+) -> None:
+    """A gait group's leave-one-out samples reach p = 1e-20 and beyond (a run ending in another
+    posture): the table must cover them, or every alpha below the share at its deepest knot is
+    read off the model's own tail (a table to 1e-6 gave 2e-3 here at the nominal 1e-3)."""
+    beta = 0.01
+
+    def model_p(n: int) -> np.ndarray:
+        u = rng.uniform(size=(n, 1))
+        # 20 % of the samples: p = u^3 (P(p <= a) = a^(1/3)), so P(p <= 1e-6) = 2e-3.
+        return np.where(rng.uniform(size=(n, 1)) < 0.2, u**3, u)
+
+    train = np.log(model_p(400_000)) / np.log(beta)
+    counts, known = tail_counts(train, beta)
+    brute = (np.nan_to_num(train)[:, :, None] >= np.log(TAIL_KNOTS[::40]) / np.log(beta)).sum(0)
+    np.testing.assert_array_equal(counts[:, ::40], brute)
+    table = tail_table(counts, known)
+    cal = calibrated_score(np.log(model_p(400_000)) / np.log(beta), table, beta)
+    for a in (0.01, 0.001, 0.0001):
+        share = float((cal > np.log(a) / np.log(beta)).mean())
+        assert share == pytest.approx(a, rel=0.3)
