@@ -147,6 +147,14 @@ def ingest(
             help="Read the complete messages of cut-off bags (no index, no MCAP footer).",
         ),
     ] = True,
+    residuals: Annotated[
+        bool,
+        typer.Option(
+            "--residuals",
+            help="Also compute torque residual channels <joint>.residual by inverse dynamics "
+            "(the shipped robot, logs with odometry; needs the physics extra).",
+        ),
+    ] = False,
     follow_links: Annotated[
         bool,
         typer.Option(
@@ -162,11 +170,18 @@ def ingest(
 
     Prints the table of sources and the counts on stdout, one `Error: ...` line a failed file
     on stderr, and raises `typer.Exit(1)` when any file failed. A bad option (`--rename`,
-    `--layout`, `--time-unit`, `--robot`, `--urdf`, `--set`, `--wrench-topic`) raises the ingest
+    `--layout`, `--time-unit`, `--robot`, `--urdf`, `--set`, `--wrench-topic`, `--residuals`
+    without pinocchio) raises the ingest
     stage's error (`IngestError`), as does the first bad file under `strict`; `trajcheck` turns
     those into `Error: ...`.
     """
-    from trajcheck.ingest import ParquetMapping, ingest_paths
+    from trajcheck.ingest import IngestError, ParquetMapping, ingest_paths
+    from trajcheck.ingest.dynamics import available as dynamics_available
+
+    if residuals and not dynamics_available():
+        raise IngestError(
+            "--residuals needs pinocchio: pip install 'trajcheck[physics]' (the physics extra)"
+        )
 
     # The long layout's columns, as ParquetMapping names them.
     columns = {
@@ -194,6 +209,7 @@ def ingest(
             topics=parse_topics(joint_topic, odom_topic, wrench_topic, imu_topic),
             urdf=urdf,
             recover=recover,
+            residuals=residuals,
         )
     print_report(report, lake)
     if not report.ok:

@@ -141,3 +141,20 @@ def test_ingest_function_raises_the_stages_error_for_bad_options(tmp_path: Path)
         ingest([str(path)], lake, rename=["HIP"], layout="tall")  # --rename is read first
     with pytest.raises(ProfileError, match="unknown robot profile 'hal'"):
         ingest([str(path)], lake, robot="hal", strict=True)
+
+
+def test_residuals_option_adds_a_torque_residual_channel_per_joint(tmp_path: Path) -> None:
+    pytest.importorskip("pinocchio", reason="the physics extra (pin) is not installed")
+    from trajcheck.core.robot import JOINT_NAMES
+
+    bag = write_bag(tmp_path / "run", "ros1", make_recording(40))
+    plain, with_res = tmp_path / "plain", tmp_path / "res"
+    assert runner.invoke(app, ["ingest", str(bag), "--lake", str(plain)]).exit_code == 0
+    result = runner.invoke(app, ["ingest", str(bag), "--lake", str(with_res), "--residuals"])
+    assert result.exit_code == 0, result.output
+    df0 = Lake(plain).read_run(Lake(plain).run_ids()[0])
+    df1 = Lake(with_res).read_run(Lake(with_res).run_ids()[0])
+    added = sorted(set(df1.columns) - set(df0.columns))
+    assert added == sorted(f"{j}.residual" for j in JOINT_NAMES)
+    assert df1[added].notna().to_numpy().mean() > 0.5  # computed, not an empty column
+    pd.testing.assert_frame_equal(df1[df0.columns], df0)  # the other channels are unchanged
