@@ -9,12 +9,15 @@ from __future__ import annotations
 
 from collections.abc import Collection, Mapping
 
+import numpy as np
+
 __all__ = [
     "ANOMALOUS",
     "LABELS",
     "NORMAL",
     "UNKNOWN",
     "VERDICTS",
+    "label_codes",
     "missing_channels",
     "run_verdict",
     "verdict_reason",
@@ -34,6 +37,14 @@ LABELS: tuple[str, str, str] = (NORMAL, ANOMALOUS, UNKNOWN)
 
 VERDICTS: tuple[str, str, str] = LABELS
 """A run's verdict: the same three words as a sample's label."""
+
+
+def label_codes(scores: np.ndarray) -> np.ndarray:
+    """A sample's (or a group's) label from its score (docs/method.md §5.6), as int8 codes into
+    LABELS: over 1 anomalous, not finite (NaN: the model cannot tell) unknown, else normal.
+    scores: any shape; the codes have the same shape."""
+    scores = np.asarray(scores, dtype=np.float64)
+    return np.where(np.isfinite(scores), (scores > 1.0).astype(np.int8), 2).astype(np.int8)
 
 
 def run_verdict(

@@ -26,7 +26,13 @@ from trajcheck.eval.detect.attribution import alarm_rows, top_joints
 from trajcheck.eval.detect.calibration import first_alarm, run_mean_statistic, run_statistic
 from trajcheck.eval.detect.curve import GridCurve
 from trajcheck.eval.detect.kernel import register_cost, score_samples
-from trajcheck.eval.detect.labels import LABELS, missing_channels, run_verdict, verdict_reason
+from trajcheck.eval.detect.labels import (
+    LABELS,
+    label_codes,
+    missing_channels,
+    run_verdict,
+    verdict_reason,
+)
 from trajcheck.eval.detect.local_stats import TAIL_KNOTS, LocalStats
 from trajcheck.eval.detect.projection import GroupedCurve, group_curve
 from trajcheck.eval.detect.tails import node_rows, tail_table
@@ -284,9 +290,8 @@ def _labels(ratio: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     any_known = np.isfinite(ratio).any(axis=1)
     score = np.full(ratio.shape[0], np.nan)
     score[any_known] = np.nanmax(ratio[any_known], axis=1)
-    group_label = np.where(np.isfinite(ratio), (ratio > 1.0).astype(np.int8), 2)
-    label = np.where(any_known, (np.nan_to_num(score) > 1.0).astype(np.int8), 2)
-    return score, label.astype(np.int8), group_label.astype(np.int8)
+    # score is NaN exactly where no group is known, so one rule labels both.
+    return score, label_codes(score), label_codes(ratio)
 
 
 def _attribution(

@@ -37,7 +37,7 @@ from trajcheck.core import parquet
 from trajcheck.core.errors import ParquetChecksumError
 from trajcheck.core.files import atomic_write, write_text_atomic
 from trajcheck.core.jsonio import to_json
-from trajcheck.eval.detect.labels import LABELS, VERDICTS
+from trajcheck.eval.detect.labels import LABELS, VERDICTS, label_codes
 from trajcheck.eval.errors import (
     EmptySelectionError,
     IncompatibleModelError,
@@ -242,8 +242,7 @@ def derive_group_labels(frame: pd.DataFrame) -> pd.DataFrame:
     new = {}
     for c in frame.columns:
         if c.endswith(".score") and c[: -len(".score")] + ".label" not in frame.columns:
-            sc = frame[c].to_numpy(np.float64)
-            codes = np.where(np.isnan(sc), 2, (sc > 1.0).astype(np.int8)).astype(np.int8)
+            codes = label_codes(frame[c].to_numpy(np.float64))
             new[c[: -len(".score")] + ".label"] = pd.Categorical.from_codes(codes, dtype=label_type)
     return frame.assign(**new) if new else frame
 
