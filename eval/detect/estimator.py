@@ -51,7 +51,7 @@ from trajcheck.eval.detect.local_stats import (
     tail_counts,
     tail_table,
 )
-from trajcheck.eval.detect.projection import project
+from trajcheck.eval.detect.projection import project, project_cpu
 from trajcheck.eval.detect.scoring import ScoringModel, score_frame, score_run
 from trajcheck.eval.detect.sklearn_api import OutlierMethods
 from trajcheck.eval.errors import NotFittedError, TrainingDataError
@@ -503,7 +503,9 @@ class Detector(OutlierMethods):
     ) -> tuple[torch.Tensor, torch.Tensor]:
         dev = model.mean.device
         z = (y.to(dev) - model.mean) / model.scale
-        return project(
+        # On the CPU the compiled loops (one pass, no whole-run temporaries); else torch.
+        how = project_cpu if dev.type == "cpu" else project
+        return how(
             model.grouped,
             tm.to(dev),
             z,

@@ -21,7 +21,7 @@ from numba import njit
 
 from trajcheck.eval.detect.tails import neg_log_sf, neg_log_sf_rows
 
-__all__ = ["score_samples"]
+__all__ = ["project_samples", "score_samples"]
 
 #: A distance below -this (rounding aside) is not a distance (`local_stats._NEGATIVE_D2`).
 _NEGATIVE_D2 = 1e-9
@@ -374,3 +374,81 @@ def register_cost(ts, zs, offsets, value, coef, s0, h, lo, hi, nearest, cost):  
     for j in range(J):
         if not (n_in[j] * 2 >= most and n_in[j] > 0):
             cost[j] = math.inf
+
+
+@njit(cache=True, nogil=True)
+def project_samples(
+    tm, z, columns, real, c2, offsets, window_s, lo, hi, c_s0, c_h, nodes, coef, newton_steps,
+    s_out, e_out,
+):  # fmt: skip
+    """`projection.project` by loops: the normal projection of every (sample, group) pair,
+    writing s_out (N, G) projected model time (seconds) and e_out (N, G, d) the residual
+    alpha - r(s) (NaN where the channel is missing or not a real member).
+
+    Arguments as `score_samples` (tm (N,) model time, z (N, C) standardised values, the
+    grouped curve nodes (K, G, d) and coef (K - 1, G, d, 4)); the same coarse search and
+    Newton polish (every one of the newton_steps, as `projection.project`: no early stop), so
+    the training samples of a fit (`Detector` fit step 3) are projected as scoring projects a
+    run, with no (N, G, d, J) temporaries.
+    """
+    N = tm.shape[0]
+    G, d = columns.shape
+    J = offsets.shape[0]
+    Kc = nodes.shape[0]
+    n_pieces = Kc - 1
+    delta = 2.0 * window_s / max(J - 1, 1)
+    alpha = np.empty(d)
+    wf = np.empty(d)
+    r = np.empty(d)
+    dr = np.empty(d)
+    ddr = np.empty(d)
+    rn = np.empty(d)
+    drn = np.empty(d)
+    ddrn = np.empty(d)
+    for i in range(N):
+        t = tm[i]
+        off_t = t < lo or t > hi
+        idx0 = int(min(max(_rint((t - c_s0) / c_h), 0.0), Kc - 1.0))
+        s_lo = max(t - window_s, lo)
+        s_hi = min(t + window_s, hi)
+        for g in range(G):
+            f0 = 0.0
+            for a in range(d):
+                v = z[i, columns[g, a]]
+                ok = real[g, a] and not math.isnan(v)
+                wf[a] = 1.0 if ok else 0.0
+                alpha[a] = v if ok else 0.0
+                diff = nodes[idx0, g, a] - alpha[a]
+                f0 += wf[a] * diff * diff
+            best = 0.0
+            if f0 >= c2[g] * delta * delta or off_t:
+                best = _coarse(nodes, g, t, alpha, wf, c2[g], offsets, lo, hi, c_s0, c_h, Kc)
+            s = min(max(t + best, s_lo), s_hi)
+            _evaluate(coef, g, s, c_s0, c_h, n_pieces, r, dr, ddr)
+            f = c2[g] * (s - t) ** 2
+            for a in range(d):
+                res = (r[a] - alpha[a]) * wf[a]
+                f += res * res
+            for _ in range(newton_steps):
+                g1 = 2.0 * c2[g] * (s - t)
+                g2 = 2.0 * c2[g]
+                for a in range(d):
+                    res = (r[a] - alpha[a]) * wf[a]
+                    g1 += 2.0 * res * dr[a]
+                    g2 += 2.0 * (wf[a] * dr[a] * dr[a] + res * ddr[a])
+                step = -g1 / g2 if g2 > 0 else -g1 / (2.0 * c2[g])
+                step = min(max(step, -delta), delta)
+                s_new = min(max(s + step, s_lo), s_hi)
+                _evaluate(coef, g, s_new, c_s0, c_h, n_pieces, rn, drn, ddrn)
+                f_new = c2[g] * (s_new - t) ** 2
+                for a in range(d):
+                    res = (rn[a] - alpha[a]) * wf[a]
+                    f_new += res * res
+                if not f_new < f:
+                    break  # every further step would be this one again (projection.project)
+                s, f = s_new, f_new
+                for a in range(d):
+                    r[a], dr[a], ddr[a] = rn[a], drn[a], ddrn[a]
+            s_out[i, g] = s
+            for a in range(d):
+                e_out[i, g, a] = alpha[a] - r[a] if wf[a] > 0.0 else math.nan

@@ -20,11 +20,13 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numpy as np
 import torch
 
 from trajcheck.eval.detect.curve import GridCurve, horner, piece
+from trajcheck.eval.detect.kernel import project_samples
 
-__all__ = ["GroupedCurve", "group_curve", "project"]
+__all__ = ["GroupedCurve", "group_curve", "project", "project_cpu"]
 
 #: Candidate evaluations (pairs x grid points) done at once in the coarse search.
 _CHUNK_ELEMENTS = 1 << 20
@@ -159,3 +161,38 @@ def project(
         res = torch.where(b3, res_n, res)
     e = torch.where(w, alpha - r, torch.full_like(r, float("nan")))
     return s, e
+
+
+def project_cpu(
+    curve: GroupedCurve,
+    t: torch.Tensor,
+    z: torch.Tensor,
+    *,
+    columns: torch.Tensor,
+    c: torch.Tensor,
+    window_s: float,
+    support: tuple[float, float],
+    n_grid: int = 21,
+    newton_steps: int = 3,
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """`project` by the compiled loops of `kernel.project_samples` on the CPU: the same
+    arguments and results (s (N, G) seconds, e (N, G, d)) by the same steps, one pass over the
+    samples instead of whole-run tensors. Where a step changes f by rounding alone one path may
+    keep it and the other not: s then differs by ~1e-9 s at the same f (to 1e-12, tested)."""
+    G, d = curve.shape
+    K = curve.n_nodes
+
+    def a(x: torch.Tensor, dtype: type = np.float64) -> np.ndarray:
+        return np.ascontiguousarray(x.detach().cpu().numpy(), dtype=dtype)
+
+    N = t.shape[0]
+    s = np.empty((N, G))
+    e = np.empty((N, G, d))
+    offsets = torch.linspace(-window_s, window_s, n_grid, dtype=torch.float64)
+    project_samples(
+        a(t), a(z), a(columns, np.int64), a(curve.mask, np.bool_), a(c.to(torch.float64) ** 2),
+        a(offsets), float(window_s), float(support[0]), float(support[1]), curve.s0, curve.h,
+        a(curve.nodes).reshape(K, G, d), a(curve.coef).reshape(K - 1, G, d, 4),
+        int(newton_steps), s, e,
+    )  # fmt: skip
+    return torch.from_numpy(s), torch.from_numpy(e)
