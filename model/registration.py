@@ -66,9 +66,11 @@ class _Run:
 class _LeaveOutBasis:
     """Every run's samples summed on the union of all knots and a grid (`curve_without`).
 
-    knots: (M,) s; at: (S,) index of the grid's knots; W, Y: (M, C) summed weights and
-    weighted means over all runs; index[r] (N_r,) run r's knot of each
-    sample, w[r], wy[r] (N_r, C) its weights and weighted values; steps: the transitions.
+    knots: (M,) s; at: (S,) index of the grid's knots; W (M, C) or (M, 1) summed weights (one
+    column where every channel of every run has the same weights: no missing values), Y
+    (M, C) weighted means over all runs; index[r] (N_r,) run r's knot of each sample, w[r]
+    (N_r, C) or (N_r, 1) its weights and wy[r] (N_r, C) its weighted values; steps: the
+    transitions.
     """
 
     grid: torch.Tensor
@@ -91,11 +93,14 @@ class _LeaveOutBasis:
         times = [float(k) * d.t + float(o) for d, o, k in pairs]
         knots = torch.unique(torch.cat([*times, grid]))
         index = [torch.searchsorted(knots, s) for s in times]
-        w = [d.w.expand_as(d.Y).contiguous() for d in data]
+        # One weight column where the channels share their weights (the usual case): the
+        # (M, C) copies of it would be most of this basis' memory and of a refit's.
+        shared = all(bool((d.w == d.w[:, :1]).all()) for d in data)
+        w = [(d.w[:, :1] if shared else d.w.expand_as(d.Y)).contiguous() for d in data]
         wy = [torch.where(d.w > 0, d.w * d.Y, 0.0) for d in data]
-        shape = (knots.shape[0], data[0].Y.shape[1])
-        W = torch.zeros(shape, dtype=torch.float64, device=dev)
-        S = torch.zeros_like(W)
+        M, C = knots.shape[0], data[0].Y.shape[1]
+        W = torch.zeros((M, 1 if shared else C), dtype=torch.float64, device=dev)
+        S = torch.zeros((M, C), dtype=torch.float64, device=dev)
         for i, a, b in zip(index, w, wy, strict=True):
             W.index_add_(0, i, a)
             S.index_add_(0, i, b)
@@ -105,8 +110,9 @@ class _LeaveOutBasis:
         return cls(grid, knots, at, W, Y, index, w, wy, steps)
 
     def without(self, r: int) -> tuple[torch.Tensor, torch.Tensor]:
-        """(W, Y) (M, C) of every run but r: summed weights and weighted means (0 where none).
-        Only run r's knots change (O(N_r C) besides two copies)."""
+        """(W, Y) (M, C) of every run but r: summed weights and weighted means (0 where none;
+        W a broadcast view of one column where the channels share their weights). Only run
+        r's knots change (O(N_r C) besides two copies)."""
         i = torch.unique(self.index[r])
         W = self.W.index_add(0, self.index[r], self.w[r], alpha=-1.0)
         S = (self.Y[i] * self.W[i]).index_add(
@@ -117,7 +123,7 @@ class _LeaveOutBasis:
         W[i] = Wi
         Y = self.Y.clone()
         Y[i] = torch.where(Wi > 0, S / torch.where(Wi > 0, Wi, 1.0), 0.0)
-        return W, Y
+        return W.expand(-1, Y.shape[1]), Y
 
 
 @dataclass

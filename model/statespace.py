@@ -28,7 +28,7 @@ from trajcheck.model.gramian import van_loan
 from trajcheck.model.solve import GcvStats
 
 #: Bytes of stored gains (P, K, V, X, Finv) per chunk of gain sets.
-_GAIN_BYTES = 1 << 28
+_GAIN_BYTES = 1 << 26
 #: GCV's rho is rounded to this many decades (channels then share gain sets).
 _RHO_STEP = 0.01
 #: GCV search: decades below and above the scale `sum_k W_k K(s_k, s_k)`, the coarse step

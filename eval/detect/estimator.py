@@ -278,6 +278,7 @@ class Detector(OutlierMethods):
             model_t = self._fit_model_curve(data, mean_t, scale_t)
             sums, e_cat, w_cat = self._training_residuals(data, model_t)
             self.floor_ = self._floor(e_cat, w_cat)
+            del e_cat, w_cat  # every training residual (N, G, d): not needed past the floor
             self.stats_ = self._local_stats(sums, None)
             self._calibrate(data, sums, layout.d)
         finally:

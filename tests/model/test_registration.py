@@ -198,13 +198,16 @@ def test_registration_converges_to_its_tolerance_or_says_so() -> None:
     assert once.report()["change_s"] > 1e-12
 
 
-@pytest.mark.parametrize("order", [2, 3])
-def test_curve_without_a_run_is_the_refit_read_on_a_grid(order: int) -> None:
+@pytest.mark.parametrize(("order", "gap"), [(2, True), (3, True), (2, False)])
+def test_curve_without_a_run_is_the_refit_read_on_a_grid(order: int, gap: bool) -> None:
     # The detector's leave-one-out curves: the grid joins the knots with zero weight and only
     # its states are stored; the same curve as refit_without's spline, value and slope.
-    data = make_runs(5, n_channels=3, rates_hz=(200.0, 500.0), seed=13)
+    data = make_runs(5, n_channels=3, rates_hz=(200.0, 500.0), dropout=0.0, seed=13)
     runs = [(t, Y.copy()) for t, Y in data.runs]
-    runs[1][1][100:400, 2] = np.nan  # a channel with its own gap: a weight group of its own
+    if gap:  # a channel with its own gap: a weight group of its own
+        runs[1][1][100:400, 2] = np.nan
+    else:  # every channel the same weights: the basis keeps one weight column
+        assert not any(np.isnan(Y).any() for _, Y in runs)
     full = fit_runs(runs, order=order, knots=None, device="cpu")
     grid = np.linspace(-0.5, 10.5, 2001)  # beyond the data too
     for r in (0, 3):
