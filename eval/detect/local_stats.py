@@ -28,14 +28,14 @@ are), and `calibrated_score` applies it (docs/method.md §5.5).
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 import torch
 from scipy import special, stats
 
-#: Samples binned per step (bounds the temporaries at a few tens of MB).
-_CHUNK = 20_000
+#: Samples binned per step (bounds the temporaries at ~60 MB for 31 groups of 3).
+_CHUNK = 5_000
 
 #: A distance below -this (rounding aside) is not a distance: its score is unknown, not 0.
 _NEGATIVE_D2 = 1e-9
@@ -70,6 +70,8 @@ class CellSums:
     s0, h: first cell centre and spacing, seconds. w: (R, K, G, d, d) summed weights of samples
     where channels a and b are both present (diagonal: channel a present). e1: (R, K, G, d) summed
     weighted residuals. e2: (R, K, G, d, d) summed weighted products of residuals.
+    windows: each run's window moments by (run, half-width in cells), filled by `local_stats`
+    (the full model's and every leave-one-out model's statistics take the same runs' windows).
     """
 
     s0: float
@@ -77,6 +79,9 @@ class CellSums:
     w: torch.Tensor
     e1: torch.Tensor
     e2: torch.Tensor
+    windows: dict[tuple[int, int], _RunWindow] = field(
+        default_factory=dict, repr=False, compare=False
+    )
 
 
 @dataclass(frozen=True)
@@ -208,6 +213,37 @@ class _RunMoments:
     n_runs: torch.Tensor
 
 
+@dataclass(frozen=True)
+class _RunWindow:
+    """One run's moments in the window of every node (K, G, ...): mean (d), present (d),
+    scatter about its own mean and pairwise weights (d, d), occupied cells minus one, and
+    whether it has any."""
+
+    mean: torch.Tensor
+    present: torch.Tensor
+    scatter: torch.Tensor
+    pair_w: torch.Tensor
+    dof: torch.Tensor
+    occupied: torch.Tensor
+
+
+def _run_window(sums: CellSums, r: int, half: int) -> _RunWindow:
+    """Run r's window moments, computed once per (r, half) and kept in `sums.windows`."""
+    key = (r, half)
+    if key not in sums.windows:
+        w = _window(sums.w[r], half)  # (K, G, d, d)
+        e1 = _window(sums.e1[r], half)
+        e2 = _window(sums.e2[r], half)
+        wd = torch.diagonal(w, dim1=-2, dim2=-1)  # (K, G, d)
+        m = torch.where(wd > 0, e1 / wd.clamp(min=1e-300), torch.zeros_like(e1))
+        cells = _window((sums.w[r].diagonal(dim1=-2, dim2=-1).amax(-1) > 0).double(), half)
+        sums.windows[key] = _RunWindow(
+            m, wd > 0, e2 - w * m[..., :, None] * m[..., None, :], w,
+            (cells - 1).clamp(min=0), (cells > 0).long(),
+        )  # fmt: skip
+    return sums.windows[key]
+
+
 def _run_moments(sums: CellSums, keep: torch.Tensor, half: int) -> _RunMoments:
     """Per-run window means and the pooled within-run covariance of the runs in `keep`."""
     K, G, d = sums.e1.shape[1:]
@@ -217,18 +253,13 @@ def _run_moments(sums: CellSums, keep: torch.Tensor, half: int) -> _RunMoments:
     within_dof = torch.zeros(K, G, dtype=torch.float64)
     n_runs = torch.zeros(K, G, dtype=torch.long)
     for r in torch.nonzero(keep).flatten().tolist():
-        w = _window(sums.w[r], half)  # (K, G, d, d)
-        e1 = _window(sums.e1[r], half)
-        e2 = _window(sums.e2[r], half)
-        wd = torch.diagonal(w, dim1=-2, dim2=-1)  # (K, G, d)
-        m = torch.where(wd > 0, e1 / wd.clamp(min=1e-300), torch.zeros_like(e1))
-        scatter += e2 - w * m[..., :, None] * m[..., None, :]
-        pair_w += w
-        cells = _window((sums.w[r].diagonal(dim1=-2, dim2=-1).amax(-1) > 0).double(), half)
-        within_dof += (cells - 1).clamp(min=0)
-        n_runs += (cells > 0).long()
-        means.append(m)
-        present.append(wd > 0)
+        win = _run_window(sums, r, half)
+        scatter += win.scatter
+        pair_w += win.pair_w
+        within_dof += win.dof
+        n_runs += win.occupied
+        means.append(win.mean)
+        present.append(win.present)
     within = torch.where(pair_w > 0, scatter / pair_w.clamp(min=1e-300), torch.zeros_like(scatter))
     return _RunMoments(
         torch.stack(means) if means else torch.zeros(0, K, G, d, dtype=torch.float64),
