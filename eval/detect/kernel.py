@@ -1,15 +1,17 @@
 """The fused CPU scoring kernel: one pass over a run's samples, every group at a time.
 
-Per (sample, group) it does what `scoring.reference_score_run` does with whole-run torch
-tensors (docs/method.md §5.3-5.7): the coarse search and the Newton polish of the normal
-projection with the closed-form r', r'' (`projection.project`), the residual about the local
-mean at the projected time's statistics node, its squared Mahalanobis distance over the present
-channels (`scoring._mahalanobis`), whether the pair can be judged (`scoring._known`), the
+Per (sample, group) it does what `torch_scoring.group_scores` does with whole-run torch tensors
+(docs/method.md §5.3-5.7): the coarse search and the Newton polish of the normal projection
+with the closed-form r', r'' (`projection.project`), the residual about the local mean at the
+projected time's statistics node, its squared Mahalanobis distance over the present channels
+(`torch_scoring._mahalanobis`), whether the pair can be judged (`torch_scoring._known`), the
 predictive tail probability (`tails.neg_log_sf`, a table instead of scipy), the leave-one-out
-tail map (`local_stats.calibrated_score`), and each channel's own excess score (d = 1) — in
-registers, with no (N, G, d, 4) temporaries. Compiled with numba (`nogil`, so runs score in
-parallel threads); the torch path stays for CUDA and as the oracle the tests hold this to (every
-score within 1e-6).
+tail map (`local_stats.calibrated_score`), and each channel's own excess score (d = 1), in
+registers, with no (N, G, d, 4) temporaries. `score_pairs` reads a channel's excess off the
+table only where its z^2 says it may exceed 1 (0.5 % of a normal walk's channel samples), the
+rest on demand (`channel_excess`): the three channel tails per pair were most of the kernel's
+time. Compiled with numba (`nogil`, so runs score in parallel threads); the torch path stays
+for CUDA and as the oracle the tests hold this to (every score within 1e-6).
 """
 
 from __future__ import annotations
@@ -21,7 +23,11 @@ from numba import njit
 
 from trajcheck.eval.detect.tails import neg_log_sf, neg_log_sf_rows
 
-__all__ = ["project_samples", "score_samples"]
+__all__ = ["CRIT_MARGIN", "channel_excess", "project_samples", "score_pairs", "score_samples"]
+
+#: A channel's excess is read off the table where it may exceed 1 - this (`score_pairs`): far
+#: above the table's error (<= 1.2e-7 in score), so every excess > 1 is read.
+CRIT_MARGIN = 1e-3
 
 #: A distance below -this (rounding aside) is not a distance (`local_stats._NEGATIVE_D2`).
 _NEGATIVE_D2 = 1e-9
@@ -52,6 +58,32 @@ def _evaluate(coef, g, s, s0, h, n_pieces, r, dr, ddr):
     for a in range(r.shape[0]):
         a0, a1, a2, a3 = coef[k, g, a, 0], coef[k, g, a, 1], coef[k, g, a, 2], coef[k, g, a, 3]
         r[a] = ((a3 * u + a2) * u + a1) * u + a0
+        dr[a] = (((3.0 * a3) * u + 2.0 * a2) * u + a1) * inv_h
+        ddr[a] = ((6.0 * a3) * u + 2.0 * a2) * inv_h2
+
+
+@njit(cache=True, nogil=True)
+def _piece(s, s0, inv_h, n_pieces):
+    """(piece k, local coordinate u in [0, 1]) of model time s on the curve's nodes."""
+    x = min(max((s - s0) * inv_h, 0.0), float(n_pieces))
+    k = min(math.floor(x), n_pieces - 1)
+    return int(k), x - k
+
+
+@njit(cache=True, nogil=True)
+def _value(coef, g, k, u, r):
+    """r of group g's cubic piece k at local coordinate u, into r."""
+    for a in range(r.shape[0]):
+        a0, a1, a2, a3 = coef[k, g, a, 0], coef[k, g, a, 1], coef[k, g, a, 2], coef[k, g, a, 3]
+        r[a] = ((a3 * u + a2) * u + a1) * u + a0
+
+
+@njit(cache=True, nogil=True)
+def _slopes(coef, g, k, u, inv_h, dr, ddr):
+    """r' and r'' (per second) of group g's cubic piece k at u, into dr, ddr."""
+    inv_h2 = inv_h * inv_h
+    for a in range(dr.shape[0]):
+        a1, a2, a3 = coef[k, g, a, 1], coef[k, g, a, 2], coef[k, g, a, 3]
         dr[a] = (((3.0 * a3) * u + 2.0 * a2) * u + a1) * inv_h
         ddr[a] = ((6.0 * a3) * u + 2.0 * a2) * inv_h2
 
@@ -108,21 +140,20 @@ def _coarse(nodes, g, t, alpha, wf, c2, offsets, lo, hi, s0, h, K):
 
 
 @njit(cache=True, nogil=True)
-def _interp(x, xp, fp):
-    """numpy.interp for one x (xp increasing)."""
+def _interp_uniform(x, xp, fp):
+    """numpy.interp for one x, xp increasing in (nearly) equal steps: the piece by an index
+    (TAIL_KNOTS are uniform in log p), checked against xp's neighbours, not a search."""
     n = xp.shape[0]
     if x <= xp[0]:
         return fp[0]
     if x >= xp[n - 1]:
         return fp[n - 1]
-    lo, hi = 0, n - 1
-    while hi - lo > 1:
-        mid = (lo + hi) // 2
-        if xp[mid] <= x:
-            lo = mid
-        else:
-            hi = mid
-    slope = (fp[hi] - fp[lo]) / (xp[hi] - xp[lo])
+    lo = int(min(max((x - xp[0]) / (xp[1] - xp[0]), 0.0), n - 2.0))
+    while lo > 0 and xp[lo] > x:
+        lo -= 1
+    while lo < n - 2 and xp[lo + 1] <= x:
+        lo += 1
+    slope = (fp[lo + 1] - fp[lo]) / (xp[lo + 1] - xp[lo])
     return slope * (x - xp[lo]) + fp[lo]
 
 
@@ -172,8 +203,18 @@ def _calibrated(nlp, tail, g, neg_lk, lk_last, lb):
     if lp < lk_last:
         y = tail[g, tail.shape[1] - 1] + (lp - lk_last)
     else:
-        y = _interp(-lp, neg_lk, tail[g])
+        y = _interp_uniform(-lp, neg_lk, tail[g])
     return min(y, 0.0) / lb
+
+
+@njit(cache=True, nogil=True)
+def _objective(c2g, s, t, r, alpha, wf):
+    """The projection's objective f(s) = c^2 (s - t)^2 + ||(r(s) - alpha) w||^2 (§5.3)."""
+    f = c2g * (s - t) ** 2
+    for a in range(r.shape[0]):
+        res = (r[a] - alpha[a]) * wf[a]
+        f += res * res
+    return f
 
 
 @njit(cache=True, nogil=True)
@@ -196,7 +237,36 @@ def score_samples(
     lb: log beta. lam0, table: `tails.tail_table()`. rows_g, w_g: (Ks, G), (Ks, G, 4) the
     table rows of each node's group law with all members present (`tails.node_rows`; -1: none);
     rows_c, w_c: (Ks, G, d), (Ks, G, d, 4) those of each channel's own law. Outputs NaN where
-    unknown.
+    unknown. `score_pairs` with every channel's excess read off the table.
+    """
+    N, C = z.shape
+    zz = np.empty((N, C))
+    node_of = np.empty((N, columns.shape[0]), np.int32)
+    score_pairs(
+        tm, z, columns, real, c2, offsets, window_s, lo, hi, c_s0, c_h, nodes, coef,
+        s_s0, s_h, mean, precision, cov, n_runs, dof, dof_channel, min_runs,
+        tail, neg_lk, lb, newton_steps, lam0, table, rows_g, w_g, rows_c, w_c, -1.0,
+        group_score, channel_excess, zz, node_of,
+    )  # fmt: skip
+
+
+@njit(cache=True, nogil=True)
+def score_pairs(
+    tm, z, columns, real, c2, offsets, window_s, lo, hi,
+    c_s0, c_h, nodes, coef,
+    s_s0, s_h, mean, precision, cov, n_runs, dof, dof_channel, min_runs,
+    tail, neg_lk, lb, newton_steps, lam0, table, rows_g, w_g, rows_c, w_c, crit,
+    group_score, excess_above, zz, node_of,
+):  # fmt: skip
+    """`score_samples` that reads a channel's excess off the table only where it can be > 1.
+
+    Arguments as `score_samples`'s, and crit: a z^2 below which no channel's excess reaches
+    1 - CRIT_MARGIN (`scoring._channel_crit`; negative: always read the table). Writes
+    group_score (N, G); excess_above (N, C): each channel's excess where z^2 > crit (so
+    wherever it exceeds 1), 0 where known and below (there max(excess - 1, 0) = 0 too), NaN
+    where unknown; zz (N, C): z^2 where the excess is known, NaN elsewhere; node_of (N, G):
+    the statistics node of each known pair, -1 where unknown. `channel_excess` turns zz and
+    node_of into every channel's excess.
     """
     N = tm.shape[0]
     G, d = columns.shape
@@ -205,6 +275,7 @@ def score_samples(
     Ks = mean.shape[0]
     n_pieces = Kc - 1
     delta = 2.0 * window_s / max(J - 1, 1)
+    inv_h = 1.0 / c_h
     lk_last = -neg_lk[neg_lk.shape[0] - 1]
     alpha = np.empty(d)
     wf = np.empty(d)
@@ -212,8 +283,6 @@ def score_samples(
     dr = np.empty(d)
     ddr = np.empty(d)
     rn = np.empty(d)
-    drn = np.empty(d)
-    ddrn = np.empty(d)
     u0 = np.empty(d)
     present = np.empty(d, np.bool_)
     n_real = np.zeros(G, np.int64)
@@ -221,7 +290,9 @@ def score_samples(
         for a in range(d):
             n_real[g] += real[g, a]
     group_score[:] = np.nan
-    channel_excess[:] = np.nan
+    excess_above[:] = np.nan
+    zz[:] = np.nan
+    node_of[:] = -1
     for i in range(N):
         t = tm[i]
         off_t = t < lo or t > hi
@@ -232,14 +303,12 @@ def score_samples(
         s_lo = max(t - window_s, lo)
         s_hi = min(t + window_s, hi)
         for g in range(G):
-            n_w = 0
             f0 = 0.0
             for a in range(d):
                 v = z[i, columns[g, a]]
                 ok = real[g, a] and not math.isnan(v)
                 wf[a] = 1.0 if ok else 0.0
                 alpha[a] = v if ok else 0.0
-                n_w += ok
                 diff = nodes[idx0, g, a] - alpha[a]
                 f0 += wf[a] * diff * diff
             # Coarse search where it can matter (projection.project).
@@ -248,12 +317,12 @@ def score_samples(
                 best = _coarse(nodes, g, t, alpha, wf, c2[g], offsets, lo, hi, c_s0, c_h, Kc)
             # Newton polish; a step is kept only where it lowers f.
             s = min(max(t + best, s_lo), s_hi)
-            _evaluate(coef, g, s, c_s0, c_h, n_pieces, r, dr, ddr)
-            f = c2[g] * (s - t) ** 2
-            for a in range(d):
-                res = (r[a] - alpha[a]) * wf[a]
-                f += res * res
-            for _ in range(newton_steps):
+            kp, u = _piece(s, c_s0, inv_h, n_pieces)
+            _value(coef, g, kp, u, r)
+            f = _objective(c2[g], s, t, r, alpha, wf)
+            for step_i in range(newton_steps):
+                if step_i == 0:
+                    _slopes(coef, g, kp, u, inv_h, dr, ddr)
                 g1 = 2.0 * c2[g] * (s - t)
                 g2 = 2.0 * c2[g]
                 for a in range(d):
@@ -263,19 +332,18 @@ def score_samples(
                 step = -g1 / g2 if g2 > 0 else -g1 / (2.0 * c2[g])
                 step = min(max(step, -delta), delta)
                 s_new = min(max(s + step, s_lo), s_hi)
-                _evaluate(coef, g, s_new, c_s0, c_h, n_pieces, rn, drn, ddrn)
-                f_new = c2[g] * (s_new - t) ** 2
-                for a in range(d):
-                    res = (rn[a] - alpha[a]) * wf[a]
-                    f_new += res * res
+                kp, u = _piece(s_new, c_s0, inv_h, n_pieces)
+                _value(coef, g, kp, u, rn)
+                f_new = _objective(c2[g], s_new, t, rn, alpha, wf)
                 if not f_new < f:
                     break  # nothing changed: every further step would be this one again
                 moved = abs(s_new - s)
                 s, f = s_new, f_new
                 for a in range(d):
-                    r[a], dr[a], ddr[a] = rn[a], drn[a], ddrn[a]
-                if moved < _NEWTON_TOL_S:
+                    r[a] = rn[a]
+                if moved < _NEWTON_TOL_S or step_i == newton_steps - 1:
                     break  # converged: a further step moves s by ~ moved^2 / delta, nothing
+                _slopes(coef, g, kp, u, inv_h, dr, ddr)  # only for a step that follows
             # The residual about the local mean at the projected time's node (§5.5).
             xs = _rint((s - s_s0) / s_h)
             inside = xs >= 0 and xs <= Ks - 1
@@ -292,6 +360,7 @@ def score_samples(
             )  # fmt: skip
             if not known:
                 continue
+            node_of[i, g] = node
             if k == d:
                 d2 = 0.0
                 for a in range(d):
@@ -316,15 +385,48 @@ def score_samples(
                     continue
                 vc = dof_channel[node, g, a]
                 zc = u0[a] / math.sqrt(cov[node, g, a, a])
-                zz = zc * zc
-                if vc > 0 and math.isfinite(zz):
-                    il = rows_c[node, g, a]
-                    if il >= 0:
-                        wc = w_c[node, g, a]
-                        nlp = neg_log_sf_rows(1, vc, zz, il, wc[0], wc[1], wc[2], wc[3], table)
+                zza = zc * zc
+                if vc > 0 and math.isfinite(zza):
+                    col = columns[g, a]
+                    zz[i, col] = zza
+                    if zza > crit:
+                        excess_above[i, col] = _channel_excess(
+                            zza, vc, rows_c[node, g, a], w_c[node, g, a], lam0, table, lb
+                        )
                     else:
-                        nlp = neg_log_sf(1, vc, zz, lam0, table)
-                    channel_excess[i, columns[g, a]] = nlp / -lb
+                        excess_above[i, col] = 0.0
+
+
+@njit(cache=True, nogil=True)
+def _channel_excess(zz, vc, il, wc, lam0, table, lb):
+    """One channel's excess score: -log P(F_{1, vc} > z^2) / -log beta (docs/method.md §7)."""
+    if il >= 0:
+        nlp = neg_log_sf_rows(1, vc, zz, il, wc[0], wc[1], wc[2], wc[3], table)
+    else:
+        nlp = neg_log_sf(1, vc, zz, lam0, table)
+    return nlp / -lb
+
+
+@njit(cache=True, nogil=True)
+def channel_excess(zz, node_of, columns, dof_channel, rows_c, w_c, lam0, table, lb, out):
+    """Every channel's excess score (N, C) into out from `score_pairs`' zz and node_of (the
+    values `score_samples` writes; NaN where unknown)."""
+    N = zz.shape[0]
+    G, d = columns.shape
+    out[:] = np.nan
+    for i in range(N):
+        for g in range(G):
+            node = node_of[i, g]
+            if node < 0:
+                continue
+            for a in range(d):
+                col = columns[g, a]
+                zza = zz[i, col]
+                if not math.isnan(zza):
+                    vc = dof_channel[node, g, a]
+                    out[i, col] = _channel_excess(
+                        zza, vc, rows_c[node, g, a], w_c[node, g, a], lam0, table, lb
+                    )
 
 
 @njit(cache=True, nogil=True)

@@ -10,12 +10,14 @@ calibrated statistic, verdict, first alarm and the channels that contribute most
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
 import numpy as np
 import pandas as pd
 import torch
+from scipy import special
 
 from trajcheck.eval.detect.alignment import (
     REGISTER_COARSE_S,
@@ -25,7 +27,7 @@ from trajcheck.eval.detect.alignment import (
 from trajcheck.eval.detect.attribution import alarm_rows, top_joints
 from trajcheck.eval.detect.calibration import first_alarm, run_mean_statistic, run_statistic
 from trajcheck.eval.detect.curve import GridCurve
-from trajcheck.eval.detect.kernel import register_cost, score_samples
+from trajcheck.eval.detect.kernel import CRIT_MARGIN, channel_excess, register_cost, score_pairs
 from trajcheck.eval.detect.labels import (
     LABELS,
     label_codes,
@@ -45,6 +47,7 @@ if TYPE_CHECKING:
 
 __all__ = [
     "LABELS",
+    "ChannelExcess",
     "RunScores",
     "ScoringModel",
     "kernel_scores",
@@ -166,6 +169,30 @@ def _table_rows(
             "w_c": w_c.reshape(Ks, G, d, 4)}  # fmt: skip
 
 
+class ChannelExcess:
+    """Each channel's own excess score of one run (the score of the channel alone, d = 1, no
+    tail map; docs/method.md §7), as attribution reads it and in full.
+
+    above: (N, C) the excess wherever it exceeds 1 (there the same values as `full`), 0 where
+    known and at most 1, NaN where unknown: max(excess - 1, 0), what attribution sums, is the
+    same on both. full: (N, C) every value, NaN where unknown, computed on first use (the
+    kernel reads the tail table only where the excess may exceed 1: in full it would be most
+    of the kernel's time). compute: None, or a function returning `full`.
+    """
+
+    def __init__(self, above: np.ndarray, compute: Callable[[], np.ndarray] | None = None) -> None:
+        self.above = above
+        self._compute = compute
+        self._full: np.ndarray | None = None if compute is not None else above
+
+    @property
+    def full(self) -> np.ndarray:
+        """(N, C) every channel's excess score, NaN where unknown."""
+        if self._full is None:
+            self._full = self._compute()  # type: ignore[misc]
+        return self._full
+
+
 @dataclass(frozen=True)
 class RunScores:
     """Scores of one run. Arrays are numpy, (N,) or (N, G) / (N, C) in the run's sample order.
@@ -173,8 +200,8 @@ class RunScores:
     offset_s: registration offset (model time = t + offset). s_model: (N,) t + offset.
     group_score: (N, G) predictive score per group, log(p) / log(beta) (> 1 = beyond the
     sample threshold; NaN = unknown). score: (N,) max over groups. label: (N,) int codes into
-    LABELS. channel_excess: (N, C) the same score of each channel alone (d = 1).
-    statistic: the windowed run statistic; smoothed: (N,) windowed means (max over groups).
+    LABELS. excess: each channel's own score (`ChannelExcess`); channel_excess: (N, C) all of
+    it. statistic: the windowed run statistic; smoothed: (N,) windowed means (max over groups).
     statistic_run: the whole-run mean statistic, reached in group run_group.
     """
 
@@ -184,11 +211,16 @@ class RunScores:
     score: np.ndarray
     label: np.ndarray
     group_label: np.ndarray
-    channel_excess: np.ndarray
+    excess: ChannelExcess
     statistic: float
     smoothed: np.ndarray
     statistic_run: float
     run_group: int
+
+    @property
+    def channel_excess(self) -> np.ndarray:
+        """(N, C) the score of each channel alone (d = 1), NaN where unknown."""
+        return self.excess.full
 
 
 def score_run(
@@ -205,10 +237,11 @@ def score_run(
         path = "kernel" if model.mean.device.type == "cpu" else "torch"
     z = (y - model.mean) / model.scale
     if path == "kernel":
-        offset, tm, ratio_np, channel_excess = kernel_scores(model, t, z)
+        offset, tm, ratio_np, excess = kernel_pieces(model, t, z)
     else:
         tails = "scipy" if path == "reference" else "table"
-        offset, tm, ratio_np, channel_excess = group_scores(model, t, z, tails=tails)
+        offset, tm, ratio_np, full = group_scores(model, t, z, tails=tails)
+        excess = ChannelExcess(full)
     score, label, group_label = _labels(ratio_np)
     t_np = t.cpu().numpy()
     stat = run_statistic(t_np, ratio_np, window_s=model.smooth_s, cap=model.cap)
@@ -220,7 +253,7 @@ def score_run(
         score=score,
         label=label,
         group_label=group_label,
-        channel_excess=channel_excess,
+        excess=excess,
         statistic=stat.value,
         smoothed=stat.smoothed,
         statistic_run=stat_run,
@@ -229,26 +262,46 @@ def score_run(
 
 
 def kernel_scores(model: ScoringModel, t: torch.Tensor, z: torch.Tensor) -> GroupScores:
-    """`torch_scoring.group_scores` by the fused CPU kernel: registration (torch, on a
-    subsample), then one `kernel.score_samples` pass. t: (N,) seconds; z: (N, C)
-    standardised values on the CPU."""
+    """`torch_scoring.group_scores` by the fused CPU kernel (`kernel_pieces` with the channel
+    excess in full). t: (N,) seconds; z: (N, C) standardised values on the CPU."""
+    offset, tm, ratio, excess = kernel_pieces(model, t, z)
+    return offset, tm, ratio, excess.full
+
+
+def kernel_pieces(
+    model: ScoringModel, t: torch.Tensor, z: torch.Tensor
+) -> tuple[float, np.ndarray, np.ndarray, ChannelExcess]:
+    """Registration (on a subsample), then one `kernel.score_pairs` pass. t: (N,) seconds;
+    z: (N, C) standardised values on the CPU. Returns (offset seconds, tm (N,) model time,
+    group scores (N, G), `ChannelExcess`, its full values computed on first use)."""
     k = model.kernel_arrays()
     offset = _register(model, k, t, z)
     tm = (t + offset).numpy()
     N, C = z.shape
-    ratio = np.empty((N, k["columns"].shape[0]))
-    excess = np.empty((N, C))
+    G = k["columns"].shape[0]
+    ratio = np.empty((N, G))
+    above = np.empty((N, C))
+    zz = np.empty((N, C))
+    node_of = np.empty((N, G), np.int32)
     table = tail_table()
+    lb = float(np.log(model.beta))
     zc = np.ascontiguousarray(z.numpy())  # a sample's channels side by side: one cache line
-    score_samples(
+    score_pairs(
         tm, zc, k["columns"], k["real"], k["c2"], k["offsets"], model.window_s,
         model.support[0], model.support[1], model.curve.s0, model.curve.h, k["nodes"],
         k["coef"], model.stats.s0, model.stats.h, k["mean"], k["precision"], k["cov"],
         k["n_runs"], k["dof"], k["dof_channel"], int(model.min_runs), k["tail"], k["neg_lk"],
-        float(np.log(model.beta)), _NEWTON_STEPS, table.lam0, table.values, k["rows_g"],
-        k["w_g"], k["rows_c"], k["w_c"], ratio, excess,
+        lb, _NEWTON_STEPS, table.lam0, table.values, k["rows_g"], k["w_g"], k["rows_c"],
+        k["w_c"], _channel_crit(model.beta), ratio, above, zz, node_of,
     )  # fmt: skip
-    return offset, tm, ratio, excess
+
+    def full() -> np.ndarray:
+        out = np.empty((N, C))
+        channel_excess(zz, node_of, k["columns"], k["dof_channel"], k["rows_c"], k["w_c"],
+                       table.lam0, table.values, lb, out)  # fmt: skip
+        return out
+
+    return offset, tm, ratio, ChannelExcess(above, full)
 
 
 def _register(
@@ -280,6 +333,15 @@ def _register(
     return float(fine[int(np.argmin(cost))])
 
 
+def _channel_crit(beta: float) -> float:
+    """The z^2 below which no channel's excess score reaches 1 - CRIT_MARGIN, whatever its
+    degrees of freedom v: the chi-square(1) law's at p = beta^(1 - CRIT_MARGIN). A channel's
+    law is F(1, v) = Student's t_v squared, whose upper quantiles lie above the normal's for
+    every v > 0, so below this z^2 its excess is under 1 by far more than the tail table's
+    error (docs/method.md §7)."""
+    return float(special.chdtri(1.0, beta ** (1.0 - CRIT_MARGIN)))
+
+
 #: Newton steps of the projection (`projection.project`'s default).
 _NEWTON_STEPS = 3
 
@@ -302,13 +364,12 @@ def _attribution(
     Only the part above the channel's own threshold counts (max(excess - 1, 0)), so channels
     that are merely noisy do not accumulate. Without anomalous samples every known sample counts.
     """
-    ex = rs.channel_excess
     rows = rs.label == 1 if anomalous and (rs.label == 1).any() else np.isfinite(rs.score)
     if not rows.any():
         return [], np.zeros(len(channels))
-    contrib = np.nansum(np.maximum(ex[rows] - 1.0, 0.0), axis=0)
+    contrib = np.nansum(np.maximum(rs.excess.above[rows] - 1.0, 0.0), axis=0)
     if not (contrib > 0).any():
-        contrib = np.nansum(ex[rows], axis=0)
+        contrib = np.nansum(rs.channel_excess[rows], axis=0)
     order = np.argsort(-contrib, kind="stable")
     return [channels[i] for i in order[:top] if contrib[i] > 0], contrib
 
@@ -430,7 +491,8 @@ def _run_row(
     verdict = run_verdict(anomalous, known_fraction, det.min_known_fraction, missing)
     top_channels, _ = _attribution(rs, det.channels_, anomalous, top)
     rows = alarm_rows(rs.label, rs.score, anomalous)
-    joints, joint_scores = top_joints(rs.channel_excess, det.channels_, rows, t, top)  # §7
+    # top_joints reads max(excess - 1, 0) only: the same on excess.above as in full (§7).
+    joints, joint_scores = top_joints(rs.excess.above, det.channels_, rows, t, top)
     return {
         "run_id": run_id,
         "verdict": verdict,

@@ -200,18 +200,16 @@ def neg_log_sf_rows(
     sig = math.sqrt(q)
     if sig >= _SIG_BIG:
         return LOG_P_FLOOR
-    tab = table[0] if k == 1 else table[1]
-    n_sig = tab.shape[1]
-    fs = sig / _H_SIG
-    js = min(max(math.floor(fs) - 1, 0), n_sig - 4)
-    ws = _lagrange(fs - js - 1.0)
+    kk = 0 if k == 1 else 1
+    n_sig = table.shape[2]
+    fs = sig * (1.0 / _H_SIG)
+    js = min(max(int(fs) - 1, 0), n_sig - 4)  # int() is floor here: fs >= 0
+    s0, s1, s2, s3 = _lagrange(fs - js - 1.0)
     r = 0.0
     for a in range(4):
         wl = w0 if a == 0 else w1 if a == 1 else w2 if a == 2 else w3
-        row = 0.0
-        for b in range(4):
-            row += ws[b] * tab[il + a, js + b]
-        r += wl * row
+        row = table[kk, il + a]
+        r += wl * (s0 * row[js] + s1 * row[js + 1] + s2 * row[js + 2] + s3 * row[js + 3])
     half = 0.5 * m
     v = r + q + (1.0 - 0.5 * k) * math.log1p(q * half / (half + q))
     return min(max(v, 0.0), LOG_P_FLOOR)

@@ -75,6 +75,32 @@ def test_kernel_and_torch_table_paths_equal_the_oracle(detector: Detector, lake:
     assert worst <= 1e-6
 
 
+def test_kernel_reads_every_channel_excess_over_1_and_attribution_is_unchanged(
+    detector: Detector, lake: Path
+) -> None:
+    from trajcheck.eval.detect.attribution import alarm_rows, top_joints
+
+    lk = Lake(lake)
+    rid = lk.runs({"scenario": "fault"})["run_id"].iloc[0]
+    df = lk.read_run(rid, detector.channels_)
+    t = torch.tensor(df["t"].to_numpy())
+    y = torch.tensor(df[detector.channels_].to_numpy(np.float64, na_value=np.nan))
+    rs = score_run(detector.scoring_model_, t, y, path="kernel")
+    full, above = rs.channel_excess, rs.excess.above
+    assert (np.isnan(full) == np.isnan(above)).all()
+    over = full > 1.0
+    assert over.sum() > 100  # the knee fault puts channels past their band
+    assert (above[over] == full[over]).all()  # the same values where they exceed 1
+    below = np.isfinite(full) & ~over  # read off the table near 1, else 0
+    assert ((above[below] == 0.0) | (above[below] == full[below])).all()
+    assert (above[below] == 0.0).mean() > 0.9
+    rows = alarm_rows(rs.label, rs.score, True)
+    tt = df["t"].to_numpy()
+    assert top_joints(above, detector.channels_, rows, tt, 3) == top_joints(
+        full, detector.channels_, rows, tt, 3
+    )
+
+
 @njit
 def _many(k: np.ndarray, m: np.ndarray, x: np.ndarray, lam0: float, tab: np.ndarray) -> np.ndarray:
     out = np.empty(m.size)
