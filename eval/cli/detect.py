@@ -160,6 +160,16 @@ def score(
         ),
     ] = None,
     fail_on: FailOnOption = None,
+    jobs: Annotated[
+        int | None,
+        typer.Option(
+            "--jobs",
+            "-j",
+            min=1,
+            help="Runs scored at once, in threads (local engine); default: the CPUs this "
+            "process may use, 1 on a GPU. The files are the same bytes whatever N.",
+        ),
+    ] = None,
 ) -> None:
     """Score runs in the lake against a fitted detector.
 
@@ -178,6 +188,10 @@ def score(
 
     if address is not None and engine is not Engine.ray:
         raise typer.BadParameter("--address needs --engine ray", param_hint="--address")
+    if jobs is not None and engine is Engine.ray:
+        raise typer.BadParameter(
+            "--jobs is for the local engine (Ray schedules its own workers)", param_hint="--jobs"
+        )
     if not model.is_file():
         raise DetectorFileError(f"{model}: no such model file")
     if engine is Engine.ray:
@@ -196,7 +210,7 @@ def score(
         )
     else:
         det = Detector.load(model, device=device)
-        report = score_lake(det, lake, out, where=parse_where(where), force=force)
+        report = score_lake(det, lake, out, where=parse_where(where), force=force, jobs=jobs)
     from trajcheck.eval.experiment.job import record_scores
 
     record_scores(out, det, lake, model, parse_where(where))

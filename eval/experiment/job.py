@@ -95,7 +95,7 @@ MODEL_PARAMS = ("false_alarm_rate", "sample_alpha", "window_s")
 _TOP_KEYS = ("lake", "fail_on", "state", "ingest", "model", "score", "report")
 _INGEST_KEYS = ("sources", "com", "robot")
 _MODEL_KEYS = ("path", "where", "lake", "device", *MODEL_PARAMS)
-_SCORE_KEYS = ("out", "where", "force")
+_SCORE_KEYS = ("out", "where", "force", "jobs")
 _REPORT_KEYS = ("out", "figures", "bootstrap", "seed")
 
 
@@ -134,11 +134,13 @@ class ModelSpec:
 @dataclass(frozen=True)
 class ScoreSpec:
     """[score]: the SCORES folder, the runs to score (`where`; {} = all), force (rescore runs
-    already scored). The model's device scores too."""
+    already scored), jobs (runs scored at once in threads; None = the CPUs this process may
+    use, 1 on a GPU). The model's device scores too."""
 
     out: Path
     where: dict[str, str] = field(default_factory=dict)
     force: bool = False
+    jobs: int | None = None
 
 
 @dataclass(frozen=True)
@@ -237,7 +239,18 @@ def _score_spec(table: Mapping[str, Any], where: str, work: Path) -> ScoreSpec:
         out=_path(table, "out", where, work, required=True),
         where=_selection(table, where),
         force=_bool(table, "force", False, where),
+        jobs=_jobs(table, where),
     )
+
+
+def _jobs(table: Mapping[str, Any], where: str) -> int | None:
+    """[score] jobs: a whole number >= 1, or absent (None: the CPUs this process may use)."""
+    value = table.get("jobs")
+    if value is None:
+        return None
+    if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+        raise JobError(f"{where}: jobs must be a whole number >= 1, got {value!r}")
+    return value
 
 
 def _report_spec(table: Mapping[str, Any], where: str, work: Path) -> ReportSpec:
@@ -671,6 +684,7 @@ def _score(job: Job, det: Detector, progress: Progress | None) -> tuple[StageRes
         spec.out,
         where=spec.where,
         force=spec.force,
+        jobs=spec.jobs,
         progress=lambda _run, done, total: bar.update(done, total),
     )
     record_scores(spec.out, det, job.lake, job.model.path, spec.where)

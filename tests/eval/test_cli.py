@@ -253,8 +253,14 @@ def test_score_checks_its_options_before_loading_anything(tmp_path: Path) -> Non
     model = tmp_path / "none.model"
     with pytest.raises(typer.BadParameter, match="--address needs --engine ray"):
         score(model=model, lake=tmp_path, out=tmp_path / "S", address="auto")
+    with pytest.raises(typer.BadParameter, match="--jobs is for the local engine"):
+        score(model=model, lake=tmp_path, out=tmp_path / "S", engine=Engine("ray"), jobs=2)
     with pytest.raises(DetectorFileError, match=r"none\.model: no such model file"):
         score(model=model, lake=tmp_path, out=tmp_path / "S", engine=Engine("local"))
+    bad = CliRunner().invoke(app, ["score", "--model", str(model), "--lake", str(tmp_path),
+                                   "--out", str(tmp_path / "S"), "--jobs", "0"])  # fmt: skip
+    assert bad.exit_code == 2
+    assert "--jobs" in bad.output
     assert not (tmp_path / "S").exists()
     with pytest.raises(typer.Exit) as info:
         user_errors(score)(model=model, lake=tmp_path, out=tmp_path / "S")

@@ -111,6 +111,9 @@ def test_a_job_file_resolves_its_paths_against_the_work_folder(tmp_path: Path) -
     assert job.model.where == {"scenario": "normal"}
     assert job.score.out == tmp_path / "night" / "scores"
     assert job.score.where == {}
+    assert job.score.jobs is None  # the CPUs this process may use
+    more = JOB.replace('out = "night/scores"', 'out = "night/scores"\njobs = 2', 1)
+    assert parse_job(more, "job.toml", work=tmp_path).score.jobs == 2
     assert job.report is not None
     assert job.report.bootstrap == 20
     assert job.report.figures
@@ -135,6 +138,7 @@ def test_a_job_file_resolves_its_paths_against_the_work_folder(tmp_path: Path) -
         (('device = "cpu"', "sample_alpha = 0"), r"\[model\]: sample_alpha must be a positive"),
         (("[score]", "[scores]"), r"job\.toml: unknown key 'scores'"),
         (("lake =", "lake = 3 #"), r"job\.toml: lake must be a path"),
+        (('out = "night/scores"', 'out = "night/scores"\njobs = 0'), r"\[score\]: jobs must be"),
     ],
 )
 def test_a_bad_job_file_is_refused_naming_the_file_and_table(
