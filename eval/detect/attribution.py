@@ -23,10 +23,14 @@ joints with at least `TIE_RATIO` of a joint's score are named in its `ambiguous_
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-__all__ = ["JointEvidence", "alarm_rows", "rank_joints", "top_joints"]
+if TYPE_CHECKING:
+    from trajcheck.eval.detect.scoring import ScoringModel
+
+__all__ = ["JointEvidence", "alarm_rows", "explain_joints", "rank_joints", "top_joints"]
 
 #: The channel kinds of a joint read by the ranking (docs/method.md §7.2).
 KINDS = ("residual", "position", "velocity", "effort")
@@ -36,6 +40,8 @@ TIE_RATIO = 0.8
 #: named first: a heavier link loads its parent joint and every joint above it (docs/method.md
 #: §7.2), so the leader's evidence is explained by the lower joint, not the other way round.
 DESCEND_RATIO = 0.7
+#: The fault hypotheses are fitted on at most this many of the rows (evenly spaced).
+MAX_FIT_ROWS = 2000
 
 
 @dataclass(frozen=True)
@@ -45,7 +51,9 @@ class JointEvidence:
     score: the ranking score (summed cause evidence); residual, position, velocity, effort:
     each channel's summed excess above 1 over the rows (NaN where the model lacks it);
     onset_s: the first row time (s, the run's t) with cause evidence; ambiguous_with: joints
-    not told apart from this one.
+    not told apart from this one; cause, amplitude: the fault hypothesis that explains the
+    run best at this joint and its fitted amplitude (`hypotheses.Explanation`; "" and NaN
+    where the ranking read the channels' excess alone).
     """
 
     joint: str
@@ -56,6 +64,8 @@ class JointEvidence:
     effort: float
     onset_s: float
     ambiguous_with: tuple[str, ...] = ()
+    cause: str = ""
+    amplitude: float = float("nan")
 
 
 def _by_joint(channels: list[str]) -> dict[str, dict[str, int]]:
@@ -159,10 +169,65 @@ def alarm_rows(label: np.ndarray, score: np.ndarray, anomalous: bool) -> np.ndar
     return np.isfinite(score)
 
 
+def explain_joints(
+    model: ScoringModel,
+    excess: np.ndarray,
+    channels: list[str],
+    t: np.ndarray,
+    y: np.ndarray,
+    rows: np.ndarray,
+) -> list[JointEvidence] | None:
+    """Joints ranked by the fault hypothesis that explains the run's deviation best at each
+    (`hypotheses`, docs/method.md §7.2), most likely cause first; None where the model has no
+    torque residual channel (then `rank_joints` ranks).
+
+    model: the detector's scoring model; excess: (N, C) each channel's own score; channels: (C,)
+    names; t: (N,) s; y: (N, C) the run's raw values; rows: (N,) bool, as in `rank_joints`.
+    A joint's score is its best hypothesis's explained sum of squares; hypotheses that explain
+    nothing are left out.
+    """
+    from trajcheck.eval.detect.hypotheses import deviation, explain, signatures
+
+    if not any(c.endswith(".residual") for c in channels) or not rows.any():
+        return None
+    known = rows & np.isfinite(excess).any(axis=1)
+    idx = np.flatnonzero(known)
+    if len(idx) > MAX_FIT_ROWS:  # evenly spaced rows: the regressor costs ~0.3 ms a row
+        keep = np.zeros_like(known)
+        keep[idx[np.linspace(0, len(idx) - 1, MAX_FIT_ROWS).round().astype(int)]] = True
+        known = keep
+    d, band = deviation(model, t, y)
+    specs = signatures(channels, t, y, d, known)
+    found: dict[str, JointEvidence] = {}
+    kinds = {j: {k: float(np.nansum(np.maximum(excess[known, c] - 1, 0))) for k, c in cols.items()}
+             for j, cols in _by_joint(channels).items()}  # fmt: skip
+    for e in explain(d, band, specs, known):
+        if e.joint in found or e.explained <= 0:
+            continue
+        per_kind = (kinds.get(e.joint, {}).get(k, float("nan")) for k in KINDS)
+        onset = float(t[known][0]) if known.any() else float("nan")
+        found[e.joint] = JointEvidence(e.joint, e.explained, *per_kind, onset,
+                                       cause=e.kind, amplitude=e.amplitude)  # fmt: skip
+    return _ties(list(found.values()))
+
+
 def top_joints(
-    excess: np.ndarray, channels: list[str], rows: np.ndarray, t: np.ndarray, top: int
+    excess: np.ndarray,
+    channels: list[str],
+    rows: np.ndarray,
+    t: np.ndarray,
+    top: int,
+    *,
+    model: ScoringModel | None = None,
+    y: np.ndarray | None = None,
 ) -> tuple[list[str], list[float]]:
-    """The first `top` joints of `rank_joints` and their scores (SCORES/runs.parquet's
-    `top_joints`, `top_joint_scores`)."""
-    ranked = rank_joints(excess, channels, rows, t)[:top]
+    """The first `top` joints and their scores (SCORES/runs.parquet's `top_joints`,
+    `top_joint_scores`): by `explain_joints` where the model and the run's values y (N, C)
+    are given and the model has torque residuals, else by `rank_joints`."""
+    ranked = None
+    if model is not None and y is not None:
+        ranked = explain_joints(model, excess, channels, t, y, rows)
+    if ranked is None:
+        ranked = rank_joints(excess, channels, rows, t)
+    ranked = ranked[:top]
     return [e.joint for e in ranked], [e.score for e in ranked]

@@ -429,7 +429,7 @@ def score_run_arrays(
     with compute_threads():
         # Copies: torch wraps the arrays, and callers may hand out read-only views.
         rs = score_run(model, torch.tensor(t, device=device), torch.tensor(y, device=device))
-    return rs, _run_row(det, run_id, t, rs, top, _null_fraction(det, y))
+    return rs, _run_row(det, run_id, t, rs, top, _null_fraction(det, y), y)
 
 
 def _check_columns(det: Detector, df: pd.DataFrame) -> None:
@@ -479,10 +479,11 @@ def _run_row(
     rs: RunScores,
     top: int,
     null_fraction: dict[str, float],
+    y: np.ndarray | None = None,
 ) -> dict[str, object]:
     """One run's row of `score_frame`'s runs: the verdict, why, and its evidence (docs/method.md
     §6.4, §7). t: (N,) seconds; null_fraction: model channel -> share of the run's samples in
-    which it is null (0..1)."""
+    which it is null (0..1); y: (N, C) the run's values (the fault hypotheses read them)."""
     thr_w, thr_r = (float(x) for x in det.thresholds_)
     combined = max(rs.statistic / thr_w, rs.statistic_run / thr_r)
     anomalous = combined > 1.0
@@ -491,8 +492,11 @@ def _run_row(
     verdict = run_verdict(anomalous, known_fraction, det.min_known_fraction, missing)
     top_channels, _ = _attribution(rs, det.channels_, anomalous, top)
     rows = alarm_rows(rs.label, rs.score, anomalous)
-    # top_joints reads max(excess - 1, 0) only: the same on excess.above as in full (§7).
-    joints, joint_scores = top_joints(rs.excess.above, det.channels_, rows, t, top)
+    # top_joints reads max(excess - 1, 0) and which values are known only: the same on
+    # excess.above as in full (§7).
+    joints, joint_scores = top_joints(
+        rs.excess.above, det.channels_, rows, t, top, model=det.scoring_model_, y=y
+    )
     return {
         "run_id": run_id,
         "verdict": verdict,
