@@ -12,25 +12,30 @@ from typer.testing import CliRunner
 
 from trajcheck.eval.cli import app
 from trajcheck.eval.cli.calibrate import (
+    RunSelection,
     calibration_study,
+    disjoint_sets,
     format_study,
     split_runs,
     summarize_study,
 )
 from trajcheck.eval.detect.calibration import clopper_pearson
+from trajcheck.eval.errors import TrainingDataError
 from trajcheck.ingest import ingest_paths
 
 runner = CliRunner()
 TRUTH = (
-    '{{"schema": "trajcheck.truth/1", "robot": "toy", "behavior": "walk", "scenario": "normal", '
-    '"seed": {seed}, "steps": 2, "faults": [], "sim_start_ns": 1700000000000000000, '
+    '{{"schema": "trajcheck.truth/1", "robot": "toy", "behavior": "walk", '
+    '"scenario": "{scenario}", "seed": {seed}, "steps": 2, "faults": [], '
+    '"sim_start_ns": 1700000000000000000, '
     '"fault_onset_ns": null, "fall_start_ns": null, "anomalous_intervals_ns": [], '
     '"recording": {{}}}}'
 )
 
 
-def _normal_run(path: Path, seed: int) -> None:
-    """A 2 s, 100 Hz two-joint walk in the simulator's Parquet layout, with its truth."""
+def _normal_run(path: Path, seed: int, scenario: str = "normal", gain: float = 1.0) -> None:
+    """A 2 s, 100 Hz two-joint walk in the simulator's Parquet layout, with its truth; `gain`
+    scales the first joint's effort (a fault where != 1)."""
     import pyarrow as pa
     import pyarrow.parquet as pq
 
@@ -42,9 +47,10 @@ def _normal_run(path: Path, seed: int) -> None:
         amp = 0.3 * (1 + rng.normal(0, 0.03))
         cols[f"{joint}.position"] = amp * np.sin(phase + k) + rng.normal(0, 2e-3, t.size)
         cols[f"{joint}.velocity"] = amp * 2 * np.pi * np.cos(phase + k) + rng.normal(0, 0.02, 200)
-        cols[f"{joint}.effort"] = 15 * np.cos(phase + k) + rng.normal(0, 0.3, t.size)
+        effort = 15 * np.cos(phase + k) * (gain if k == 0 else 1.0)
+        cols[f"{joint}.effort"] = effort + rng.normal(0, 0.3, t.size)
     table = pa.Table.from_pandas(pd.DataFrame(cols), preserve_index=False)
-    meta = {b"trajcheck.truth": TRUTH.format(seed=seed).encode()}
+    meta = {b"trajcheck.truth": TRUTH.format(seed=seed, scenario=scenario).encode()}
     pq.write_table(table.replace_schema_metadata(meta), path)
 
 
@@ -108,3 +114,48 @@ def test_calibrate_with_too_few_runs_is_one_error_line(lake: Path) -> None:
     assert result.exit_code == 1
     assert result.output.strip().splitlines()[-1].startswith("Error: ")
     assert "9 selected runs; a study with R = 9 training runs needs more" in result.output
+
+
+@pytest.fixture(scope="module")
+def other_lakes(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
+    """A lake of 3 new normal runs and one of 2 runs whose first joint's effort is x3."""
+    out = []
+    for name, runs in (("held", [(200, "normal", 1.0), (201, "normal", 1.0), (202, "normal", 1.0)]),
+                       ("faults", [(300, "effort_x3", 3.0), (301, "effort_x3", 3.0)])):  # fmt: skip
+        src = tmp_path_factory.mktemp(f"src_{name}")
+        for seed, scenario, gain in runs:
+            _normal_run(src / f"{scenario}{seed}.parquet", seed, scenario, gain)
+        path = tmp_path_factory.mktemp(name) / "lake"
+        ingest_paths([src], path, strict=True)
+        out.append(path)
+    return out[0], out[1]
+
+
+def test_disjoint_sets_are_blocks_of_one_permutation() -> None:
+    ids = [f"r{i:02d}" for i in range(41)]
+    tens = disjoint_sets(ids, 10, 4)
+    assert [len(s) for s in tens] == [10] * 4
+    assert len(set().union(*tens)) == 40  # pairwise disjoint
+    twenties = disjoint_sets(ids, 20, 2)
+    assert twenties == [sorted(tens[0] + tens[1]), sorted(tens[2] + tens[3])]
+    with pytest.raises(TrainingDataError, match="41 selected runs make 2 disjoint training sets"):
+        disjoint_sets(ids, 20, 3)
+
+
+def test_study_scores_a_held_out_lake_and_counts_faults_per_kind(
+    lake: Path, other_lakes: tuple[Path, Path]
+) -> None:
+    held, faults = other_lakes
+    fits = calibration_study(
+        lake, sizes=(6,), seeds=1, disjoint=True, params={"device": "cpu"},
+        held_out=RunSelection(held), faults=RunSelection(faults, by="scenario"),
+    )  # fmt: skip
+    (fit,) = fits
+    assert len(fit.train) == 6
+    assert len(fit.test) == 3  # every run of the held-out lake, none of the training lake's
+    assert fit.faults == {"effort_x3": [2, 2]}  # three times the effort: flagged in both runs
+    s = summarize_study(fits, (0.01,))["6"]
+    assert s["faults"] == {"effort_x3": [[2, 2]]}
+    assert (s["per_fit"][0]["flagged"], s["per_fit"][0]["held_out"]) == (fit.flagged, 3)
+    assert s["held_out"] == 3
+    assert "| 6 | effort_x3 | 2/2 |" in format_study({"6": s})
