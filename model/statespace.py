@@ -29,8 +29,12 @@ from trajcheck.model.solve import GcvStats
 
 #: Bytes of stored gains (P, K, V, X, Finv) per chunk of gain sets.
 _GAIN_BYTES = 1 << 26
-#: GCV's rho is rounded to this many decades (channels then share gain sets).
-_RHO_STEP = 0.01
+#: GCV's rho is chosen on a lattice of this many decades (log10 rho a multiple of it): the
+#: better of the two lattice points around the GCV minimum, so channels (and every
+#: leave-one-out refit at their rho) share gain sets. On 10 gait walks (90 channels) 0.25
+#: decades leave 20 distinct rho instead of 72 at a GCV at most 1.4e-4 (median 1.5e-5) above
+#: its minimum (docs/method.md §2.9).
+_RHO_STEP = 0.25
 #: GCV search: decades below and above the scale `sum_k W_k K(s_k, s_k)`, the coarse step
 #: (decades), and how finely each of the two finer grids divides the one before.
 _GCV_BELOW, _GCV_ABOVE = 16.0, 1.0
@@ -426,14 +430,15 @@ def choose_rho(
     (states, costates, gcv as `_solve_fixed`).
 
     The search covers `scale * 10^[-16, 1]` per weight group (from rho_floor up where that is
-    higher); channels of one weight group and one floor share every gain pass. The parabola's
-    vertex is kept where it scores at least as well as the best grid point.
+    higher); channels of one weight group and one floor share every gain pass. The choice is
+    the better of the two `_RHO_STEP` lattice points around the parabola's vertex
+    (`_on_lattice`).
     """
     C = prob.Y.shape[1]
     floor_c = np.zeros(C) if floor is None else floor
     keys = np.stack([prob.group.astype(np.float64), floor_c], axis=1)
     searches, which = np.unique(keys, axis=0, return_inverse=True)
-    vertex, grid, grid_score = np.empty(C), np.empty(C), np.empty(C)
+    vertex = np.empty(C)
     bounds = np.empty((2, C))
     at_edge = np.zeros(C, dtype=bool)
     for j, (u, f) in enumerate(searches):
@@ -442,19 +447,37 @@ def choose_rho(
         lo = top - _GCV_BELOW if f <= 0 else max(top - _GCV_BELOW, math.log10(f))
         hi = max(top + _GCV_ABOVE, lo)
         found = _search(prob, int(u), chans, stats, (lo, hi), _proxy(prob, int(u), chans, stats))
-        vertex[chans], grid[chans], grid_score[chans], at_edge[chans] = found
+        vertex[chans], _, _, at_edge[chans] = found
         bounds[:, chans] = np.array([[lo], [hi]])
-    # On a lattice of _RHO_STEP decades, so that channels with about the same rho share one
-    # gain set here and in every refit at these rho (GCV is flat there to ~1e-7).
-    snapped = np.clip(np.round(vertex / _RHO_STEP) * _RHO_STEP, bounds[0], bounds[1])
-    rho = 10.0**snapped
-    states, costates, gcv = _solve_fixed(prob, rho, stats)
-    worse = np.nonzero(~(gcv <= grid_score * (1.0 + 1e-12)))[0]
-    if worse.shape[0]:
-        rho[worse] = 10.0 ** grid[worse]
-        st, co, g = _solve_fixed(prob, rho[worse], stats, worse)
-        states[:, :, worse], costates[:, :, worse], gcv[worse] = st, co, g
-    return rho, at_edge, (states, costates, gcv)
+    rho = 10.0 ** _on_lattice(prob, stats, which, searches, vertex, bounds)
+    return rho, at_edge, _solve_fixed(prob, rho, stats)
+
+
+def _on_lattice(
+    prob: _Problem,
+    stats: GcvStats,
+    which: np.ndarray,
+    searches: np.ndarray,
+    vertex: np.ndarray,
+    bounds: np.ndarray,
+) -> np.ndarray:
+    """(C,) log10 rho: of the two `_RHO_STEP` lattice points around each channel's GCV vertex
+    (C,), the one with the lower exact GCV (within bounds (2, C)); channels of one search
+    (`searches` rows, `which` (C,)) share the passes of their candidates."""
+    below = np.floor(vertex / _RHO_STEP) * _RHO_STEP
+    cand = np.clip(np.stack([below, below + _RHO_STEP]), bounds[0], bounds[1])  # (2, C)
+    chosen = cand[0].copy()
+    for j, (u, _) in enumerate(searches):
+        chans = np.nonzero(which.reshape(-1) == j)[0]
+        exps, at = np.unique(cand[:, chans], return_inverse=True)
+        at = at.reshape(2, -1)
+        need = np.zeros((exps.shape[0], chans.shape[0]), dtype=bool)
+        cols = np.arange(chans.shape[0])
+        need[at[0], cols] = need[at[1], cols] = True
+        score = _scores(prob, int(u), exps, need, chans, stats)
+        upper = score[at[1], cols] < score[at[0], cols]
+        chosen[chans] = np.where(upper, cand[1, chans], cand[0, chans])
+    return chosen
 
 
 def solve_statespace(

@@ -86,12 +86,15 @@ def test_gcv_is_the_dense_gcv(order: int, a, rng: np.random.Generator) -> None:
     A = None if a is None else companion(torch.tensor(a, dtype=torch.float64))
     ours = gcv_at(b.knots, b.W, b.Y, dense.rho_, GcvStats(b.n_raw, b.rss_within), order, A)
     np.testing.assert_allclose(ours.numpy(), dense.gcv_.numpy(), rtol=1e-9)
-    # ... and the search finds the same minimum: rho within the dense grid's resolution (its
-    # fine step is 0.014 decades), at a score as low to 1e-6 (near the minimum, GCV is flat).
+    # ... and the search finds the same minimum, on its lattice of 0.25 decades (channels share
+    # gain passes): a lattice point next to the dense choice (whose fine step is 0.014
+    # decades), at a score close to the minimum, GCV being flat there (measured here: 3e-6 to
+    # 2.9e-4 above the dense grid's minimum).
     fast = SmoothingSpline(order=order, a=a, rho="auto", device="cpu").fit(t, Y, w)
-    ratio = (fast.rho_ / dense.rho_).numpy()
-    assert np.all(np.abs(np.log10(ratio)) < 0.02), ratio
-    assert np.all(fast.gcv_.numpy() <= dense.gcv_.numpy() * (1 + 1e-6))
+    exp = np.log10(fast.rho_.numpy())
+    np.testing.assert_allclose(exp, np.round(exp / 0.25) * 0.25, rtol=0, atol=1e-12)
+    assert np.all(np.abs(exp - np.log10(dense.rho_.numpy())) < 0.25 + 0.014), exp
+    assert np.all(fast.gcv_.numpy() <= dense.gcv_.numpy() * (1 + 5e-4))
     assert not fast.gcv_at_edge_.any()
 
 
@@ -209,7 +212,7 @@ def test_late_start_constant_and_noise_free_channels(rng: np.random.Generator) -
     grid = np.linspace(-1.0, 6.0, 200)
     np.testing.assert_allclose(fits[0].predict(grid).numpy()[:, 0], 2.5, rtol=1e-12)
     ratio = float(fits[0].rho_[1] / fits[1].rho_[1])
-    assert abs(np.log10(ratio)) < 0.02
+    assert abs(np.log10(ratio)) < 0.25 + 0.014  # a point of the 0.25-decade lattice next to it
     fixed = [
         SmoothingSpline(rho=1e-3, method=m, device="cpu").fit(t, Y) for m in ("statespace", "dense")
     ]
