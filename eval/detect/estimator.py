@@ -92,6 +92,10 @@ class Detector(OutlierMethods):
         knots None (default) = the exact spline on every sample (O(N), docs/method.md §2.9),
         "auto" or an int = binned cells (§2.7). The leave-one-out curves are refits of the
         same kind without the run, on the full fit's registration and rho (§6.2).
+      rho_floor: None, or the smallest rho GCV may choose for every channel (on the model
+        axis, seconds; e.g. `trajcheck.model.rho_for_bandwidth(0.02, pooled_rate_hz)`), so
+        that GCV does not follow a quantised encoder's steps (docs/method.md §2.9); passed
+        to `fit_runs`.
       window_s: projection window Delta (absorbs local time shifts).
       time_scale_c: projection scale c, standardised units per second, or "auto" (per group,
         the median speed of the curve, so time and value weigh alike at typical speed).
@@ -126,6 +130,7 @@ class Detector(OutlierMethods):
         # the model curve (`trajcheck.model.fit_runs`)
         order: int = 2,
         rho: str | float = "auto",
+        rho_floor: float | None = None,
         knots: str | int | None = None,
         max_offset_s: float = 0.6,
         time_scale: bool = False,
@@ -155,6 +160,7 @@ class Detector(OutlierMethods):
     ) -> None:
         self.order = order
         self.rho = rho
+        self.rho_floor = rho_floor
         self.knots = knots
         self.max_offset_s = max_offset_s
         self.time_scale = time_scale
@@ -184,6 +190,7 @@ class Detector(OutlierMethods):
     PARAMS = (
         "order",
         "rho",
+        "rho_floor",
         "knots",
         "max_offset_s",
         "time_scale",
@@ -223,6 +230,8 @@ class Detector(OutlierMethods):
         return fit_runs
 
     def _fit_curve(self, runs: Sequence[tuple[np.ndarray, np.ndarray]], rho: Any = None) -> Any:
+        # rho_floor only where set: a custom fitter need not know it.
+        floor = {} if self.rho_floor is None else {"rho_floor": float(self.rho_floor)}
         return self._fitter()(
             list(runs),
             order=self.order,
@@ -232,6 +241,7 @@ class Detector(OutlierMethods):
             max_offset_s=self.max_offset_s,
             time_scale=self.time_scale,
             device=self._device(),
+            **floor,
         )
 
     # -- fit ----------------------------------------------------------------------------------
@@ -351,6 +361,10 @@ class Detector(OutlierMethods):
         self._runs_fit = res  # the leave-one-out refits reuse its registration and rho
         if hasattr(res, "report"):  # reference, rounds, converged (docs/method.md §4)
             self.fitted_on_["registration"] = res.report()
+        edge = getattr(res.spline, "gcv_at_edge_", None)
+        if edge is not None:  # GCV ran to the end of its range (or the floor): look at these
+            picked = torch.as_tensor(edge).cpu().reshape(-1).nonzero().reshape(-1).tolist()
+            self.fitted_on_["gcv_at_edge"] = [self.channels_[i] for i in picked]
         rho_ = getattr(res.spline, "rho_", None)
         self.rho_ = None if rho_ is None else torch.as_tensor(rho_, dtype=torch.float64).cpu()
         offsets = np.asarray(torch.as_tensor(res.offsets_).cpu(), dtype=np.float64)

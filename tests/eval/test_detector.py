@@ -122,6 +122,24 @@ def test_fit_records_what_it_was_fitted_on(trained: Detector) -> None:
     assert reg["converged"]
     assert reg["change_s"] <= reg["tol_s"] == 1e-5
     assert trained.offsets_[reg["reference"]] == 0.0
+    # Channels whose GCV ran to the end of its range (the spline's gcv_at_edge_), by name.
+    edge = trained.fitted_on_["gcv_at_edge"]
+    assert set(edge) <= set(trained.channels_)
+    assert len(edge) < len(trained.channels_)
+
+
+def test_rho_floor_bounds_gcv_and_is_flagged(trained: Detector) -> None:
+    # docs/method.md §2.9: a floor on rho (quantised encoders); channels held at it are named.
+    rng = np.random.default_rng(7)
+    runs = pd.concat([make_run(rng, f"train{i}", start=rng.uniform(0, 0.2)) for i in range(6)])
+    floor = float(torch.quantile(trained.rho_, 0.5))
+    det = Detector(device="cpu", false_alarm_rate=0.01, rho_floor=floor).fit(runs, robot="toy")
+    assert bool((det.rho_ >= floor * (1 - 1e-12)).all())
+    below = (trained.rho_ < floor).nonzero().reshape(-1).tolist()
+    assert below  # the floor binds somewhere: there GCV chose the floor's lattice step
+    assert bool((det.rho_[below] <= floor * 10**0.25 * (1 + 1e-12)).all())
+    assert {det.channels_[i] for i in below} <= set(det.fitted_on_["gcv_at_edge"])
+    assert det.get_params()["rho_floor"] == floor
 
 
 def test_thresholds_are_one_parametric_rule_for_the_pair(trained: Detector) -> None:
@@ -236,6 +254,7 @@ def test_save_load_round_trip(
     assert back.run_ids_ == trained.run_ids_
     assert back.robot_ == "toy"
     assert back.fitted_on_["registration"] == trained.fitted_on_["registration"]
+    assert back.fitted_on_["gcv_at_edge"] == trained.fitted_on_["gcv_at_edge"]
     assert back.get_params() == trained.get_params()
     s1, r1 = trained.score(test_runs["knee2"])
     s2, r2 = back.score(test_runs["knee2"])
