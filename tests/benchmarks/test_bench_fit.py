@@ -106,9 +106,10 @@ def _timed(totals: dict[str, float]):
 def _fit(lake: Path, **params):
     totals: dict[str, float] = {}
     with _timed(totals):
-        start = time.perf_counter()
+        start, cpu = time.perf_counter(), time.process_time()
         det = fit_lake(lake, where=WHERE, device="cpu", **params)
         totals["fit"] = time.perf_counter() - start
+        totals["fit_cpu"] = time.process_time() - cpu
     return det, totals
 
 
@@ -121,11 +122,12 @@ def test_bench_fit_vs_scipy(tmp_path: Path) -> None:
     print(f"\n{len(sizes)} runs ({min(sizes)}-{max(sizes)} samples), {Y.shape[1]} channels, "
           f"{t.shape[0]} distinct pooled times ({int(w.sum())} samples), "
           f"load {os.getloadavg()[0]:.1f}")  # fmt: skip
-    scipy_s = np.inf
+    scipy_s = scipy_cpu = np.inf
     for _ in range(3):
-        start = time.perf_counter()
+        start, cpu = time.perf_counter(), time.process_time()
         make_smoothing_spline(t, Y, w=w, lam=3e-4)
         scipy_s = min(scipy_s, time.perf_counter() - start)
+        scipy_cpu = min(scipy_cpu, time.process_time() - cpu)
     rss_peer = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     best: dict[str, float] | None = None
     for _ in range(int(os.environ.get("TRAJCHECK_BENCH_FIT_REPEAT", "2"))):
@@ -143,6 +145,10 @@ def test_bench_fit_vs_scipy(tmp_path: Path) -> None:
         f"{best.get('refits', 0):.1f} s); the rest (projection, residual statistics, the "
         f"leave-one-out scoring) {best['fit'] - model_s:.1f} s; registration {reg}"
     )
+    # CPU seconds of this process (all its threads): less moved by other processes' load than
+    # wall time on a shared machine.
+    print(f"CPU time: scipy {scipy_cpu:.2f} s, fit {best['fit_cpu']:.1f} s = "
+          f"{best['fit_cpu'] / scipy_cpu:.1f}x")  # fmt: skip
     rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     print(f"peak RSS of the process: {rss:.0f} MB (goal < 2048 MB; {rss_peer:.0f} MB before the "
           "fit, with the data and scipy's fits)")  # fmt: skip
