@@ -31,6 +31,7 @@ __all__ = [
     "describes",
     "piece_residuals",
     "residual_channels",
+    "tare",
     "torque_residuals",
 ]
 
@@ -41,6 +42,11 @@ SMOOTH_BANDWIDTH_S = 0.012
 #: A foot touches the ground when its ankle is at most this high (m): the sole lies 0.081 m
 #: below the ankle; 12 mm more covers heel and toe rolling while the foot still bears weight.
 CONTACT_ANKLE_HEIGHT_M = 0.093
+#: A foot whose measured normal force is below this (N) bears no weight (the robot's ~900 N
+#: rest on the other): what its sensor reads then is its offset (docs/method.md §7.1).
+UNLOADED_FORCE_N = 30.0
+#: Fewest unloaded samples of a foot to estimate its sensor's offset from (else none is taken).
+MIN_UNLOADED = 50
 #: Foot frames of the robot description, left then right.
 FEET = ("l_foot", "r_foot")
 _MISSING_HINT = "pinocchio is not installed: `pip install 'trajcheck[physics]'` (package pin)"
@@ -266,4 +272,21 @@ def foot_wrenches(values: np.ndarray | None, names: tuple[str, ...]) -> np.ndarr
     if values is None or not set(want) <= set(names):
         return None
     cols = [names.index(w) for w in want]
-    return values[:, cols].reshape(len(values), 2, 6)
+    return tare(values[:, cols].reshape(len(values), 2, 6))
+
+
+def tare(wrenches: np.ndarray) -> np.ndarray:
+    """(K, 2, 6) foot wrenches less each sensor's offset: the median of what it reads while its
+    foot bears no weight (normal force below UNLOADED_FORCE_N, at least MIN_UNLOADED samples;
+    a swing foot's true wrench is zero), as a robot zeroes its force sensors in the air.
+
+    A force sensor's offset (the simulator draws a few N and a few tenths of N m per run) is
+    carried to every joint above the foot by the Jacobian, a run-to-run spread of the hip
+    residuals of ~4 N m that would hide a heavier link (docs/method.md §7.1, measured)."""
+    out = wrenches.copy()
+    for foot in range(out.shape[1]):
+        fz = out[:, foot, 2]
+        unloaded = np.isfinite(fz) & (np.abs(fz) < UNLOADED_FORCE_N)
+        if unloaded.sum() >= MIN_UNLOADED:
+            out[:, foot] -= np.median(out[unloaded, foot], axis=0)
+    return out

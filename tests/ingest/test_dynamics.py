@@ -132,3 +132,18 @@ def test_missing_inputs_give_missing_residuals() -> None:
     part = dynamics.torque_residuals(t, q[:, :5], effort[:, :5], base, JOINT_NAMES[:5],
                                      twist_in_child=True)  # fmt: skip
     assert np.isnan(part).all()
+
+
+def test_foot_sensors_are_zeroed_while_their_foot_is_in_the_air() -> None:
+    """A sensor's offset is what it reads unloaded; the loaded samples keep their true value
+    (docs/method.md §7.1)."""
+    rng = np.random.default_rng(7)
+    K = 400
+    true = np.zeros((K, 2, 6))
+    true[:, 0, 2] = np.where(np.arange(K) < 100, 0.0, 800.0)  # left: 100 samples in swing
+    true[:, 1, 2] = 850.0  # right: always loaded, no swing to learn its offset from
+    offset = np.array([[3.0, -2.0, 4.0, 0.3, -0.5, 0.2], [1.0, 1.0, -5.0, 0.1, 0.1, 0.1]])
+    read = true + offset + rng.normal(scale=0.01, size=true.shape)
+    got = dynamics.tare(read)
+    np.testing.assert_allclose(got[:, 0], true[:, 0], atol=0.05)
+    np.testing.assert_allclose(got[:, 1], read[:, 1])  # left as read
