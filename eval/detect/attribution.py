@@ -50,7 +50,8 @@ class JointEvidence:
 
     score: the ranking score (summed cause evidence); residual, position, velocity, effort:
     each channel's summed excess above 1 over the rows (NaN where the model lacks it);
-    onset_s: the first row time (s, the run's t) with cause evidence; ambiguous_with: joints
+    onset_s: the first row time (s, the run's t) with cause evidence (NaN in the hypotheses'
+    ranking, which does not use onsets); ambiguous_with: joints
     not told apart from this one; cause, amplitude: the fault hypothesis that explains the
     run best at this joint and its fitted amplitude (`hypotheses.Explanation`; "" and NaN
     where the ranking read the channels' excess alone).
@@ -175,22 +176,22 @@ def explain_joints(
     channels: list[str],
     t: np.ndarray,
     y: np.ndarray,
-    rows: np.ndarray,
 ) -> list[JointEvidence] | None:
     """Joints ranked by the fault hypothesis that explains the run's deviation best at each
     (`hypotheses`, docs/method.md §7.2), most likely cause first; None where the model has no
     torque residual channel (then `rank_joints` ranks).
 
-    model: the detector's scoring model; excess: (N, C) each channel's own score; channels: (C,)
-    names; t: (N,) s; y: (N, C) the run's raw values; rows: (N,) bool, as in `rank_joints`.
-    A joint's score is its best hypothesis's explained sum of squares; hypotheses that explain
-    nothing are left out.
+    model: the detector's scoring model; excess: (N, C) each channel's own score (NaN where
+    unknown); channels: (C,) names; t: (N,) s; y: (N, C) the run's raw values. The hypotheses
+    are fitted on every known row (at most MAX_FIT_ROWS, evenly spaced), not only the alarm's:
+    a fault present from the start acts on every row. A joint's score is its best hypothesis's
+    explained sum of squares; hypotheses that explain nothing are left out.
     """
     from trajcheck.eval.detect.hypotheses import deviation, explain, signatures
 
-    if not any(c.endswith(".residual") for c in channels) or not rows.any():
+    if not any(c.endswith(".residual") for c in channels):
         return None
-    known = rows & np.isfinite(excess).any(axis=1)
+    known = np.isfinite(excess).any(axis=1)
     idx = np.flatnonzero(known)
     if len(idx) > MAX_FIT_ROWS:  # evenly spaced rows: the regressor costs ~0.3 ms a row
         keep = np.zeros_like(known)
@@ -205,8 +206,7 @@ def explain_joints(
         if e.joint in found or e.explained <= 0:
             continue
         per_kind = (kinds.get(e.joint, {}).get(k, float("nan")) for k in KINDS)
-        onset = float(t[known][0]) if known.any() else float("nan")
-        found[e.joint] = JointEvidence(e.joint, e.explained, *per_kind, onset,
+        found[e.joint] = JointEvidence(e.joint, e.explained, *per_kind, float("nan"),
                                        cause=e.kind, amplitude=e.amplitude)  # fmt: skip
     return _ties(list(found.values()))
 
@@ -226,7 +226,7 @@ def top_joints(
     are given and the model has torque residuals, else by `rank_joints`."""
     ranked = None
     if model is not None and y is not None:
-        ranked = explain_joints(model, excess, channels, t, y, rows)
+        ranked = explain_joints(model, excess, channels, t, y)
     if ranked is None:
         ranked = rank_joints(excess, channels, rows, t)
     ranked = ranked[:top]
