@@ -7,8 +7,11 @@ ingested into a lake; a detector is fitted on 10 other walks. In one process, af
     peer:       pyarrow.dataset(LAKE/samples).to_table()
     trajcheck:  score_lake(detector, LAKE, SCORES, force=True)   (read, score, write SCORES)
 
-and print the ratio (goal: <= 3 on CPU). Peak memory: in one process, after a warm-up, the peak
-RSS above the RSS before scoring, for N / 10 and N runs (goal: within 1.2x). Today's torch scorer
+and print the ratio (goal: <= 3 on CPU). The tool: the torch path (`torch_scoring.group_scores`,
+tail table) eager and through torch.compile (inductor, CPU) against the numba kernel on one run,
+CPU time, one torch thread (`test_torch_compile_vs_numba_kernel`; compiling takes ~10 min
+here). Peak memory: in one process, after a warm-up, the peak RSS above the RSS before scoring,
+for N / 10 and N runs (goal: within 1.2x). Today's torch scorer
 (scipy tails, the oracle) is timed on one run for scale.
 
     TRAJCHECK_BENCH_SCORE_DIR=/path   # cache: DIR/train, DIR/lake (lakes), DIR/model.safetensors
@@ -118,6 +121,57 @@ def test_score_vs_plain_read(bench: dict[str, Path]) -> None:
     print(f"one run, score_run alone: torch path with scipy tails (the oracle) {t_ref:.2f} s, "
           f"fused kernel {t_ker:.3f} s ({t_ref / t_ker:.0f}x)")  # fmt: skip
     assert len(ids) >= 20
+
+
+def test_torch_compile_vs_numba_kernel(bench: dict[str, Path]) -> None:
+    import numpy as np
+    import torch
+
+    from trajcheck.eval.detect.estimator import Detector
+    from trajcheck.eval.detect.scoring import kernel_pieces
+    from trajcheck.eval.detect.torch_scoring import group_scores
+    from trajcheck.ingest import Lake
+
+    det = Detector.load(bench["model"], device="cpu")
+    m = det.scoring_model_
+    lake = Lake(bench["lake"])
+    df = lake.read_run(lake.run_ids()[0], det.channels_)
+    t = torch.tensor(df["t"].to_numpy())
+    y = torch.tensor(df[det.channels_].to_numpy(np.float64, na_value=np.nan))
+    z = (y - m.mean) / m.scale
+    compiled = torch.compile(group_scores, dynamic=True)
+    t0 = time.perf_counter()
+    got = compiled(m, t, z, tails="table")
+    t_compile = time.perf_counter() - t0
+    ref = group_scores(m, t, z, tails="table")
+    diff = float(np.nanmax(np.abs(got[2] - ref[2])))
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        fns = {
+            "torch eager": lambda: group_scores(m, t, z, tails="table"),
+            "torch.compile": lambda: compiled(m, t, z, tails="table"),
+            "numba kernel": lambda: kernel_pieces(m, t, z),
+        }
+        cpu = {name: _best_cpu(fn) for name, fn in fns.items()}
+    finally:
+        torch.set_num_threads(threads)
+    print(f"\nmachine: {_machine()}; one run ({len(t)} samples), CPU time, 1 torch thread, "
+          f"best of 3 after a warm-up")  # fmt: skip
+    print(f"torch.compile: first call (compiling) {t_compile:.0f} s; scores equal eager's to "
+          f"{diff:.1e}")  # fmt: skip
+    print("; ".join(f"{name} {v * 1e3:.0f} ms" for name, v in cpu.items()))
+    assert diff <= 1e-9
+
+
+def _best_cpu(fn: object, repeat: int = 3) -> float:
+    fn()  # type: ignore[operator]
+    times = []
+    for _ in range(repeat):
+        t0 = time.thread_time()
+        fn()  # type: ignore[operator]
+        times.append(time.thread_time() - t0)
+    return min(times)
 
 
 _CHILD = """
