@@ -1,10 +1,14 @@
 """Offline walking plan: ZMP preview control on a cart-table model, then analytic leg IK.
 
-The walk: stand, N steps forward, a closing step, stand. Everything lives in the sagittal plane
-(the simulated base is planar): the pelvis stays level at a constant height, the feet stay flat,
-hip yaw/roll and ankle roll stay at zero. The CoM's x follows the ZMP reference through Kajita
-et al.'s (2003) preview controller; the pelvis x is then corrected so that the robot's true CoM
-(by forward kinematics of the whole body, arms included) lies on the planned one.
+The walk: stand, N steps forward, a closing step, stand. The pelvis stays level at a constant
+height and does not turn (yaw 0), the feet stay flat and parallel, the ankles FOOT_Y either
+side of the centre line. The ZMP reference runs in both planes: forward from sole to sole, and
+sideways from between the feet (standing) to under the stance sole (single support), so the
+body sways over each stance foot. The CoM follows it in x and y through Kajita et al.'s (2003)
+preview controller; the pelvis is then placed so that the robot's true CoM (by forward
+kinematics of the whole body, arms included) lies on the planned one. The legs' IK: hip roll
+tilts the leg into the hip-to-ankle plane, the ankle roll undoes it (foot flat), and the
+sagittal three-link IK solves the rest in that plane.
 """
 
 from __future__ import annotations
@@ -33,6 +37,19 @@ GRAVITY = 9.81
 SOLE_CENTRE_X = 0.048
 ANKLE_HEIGHT = 0.081
 HIP_Y = 0.089
+#: Ankle y (m) of the left foot (the right one mirrored): straight under the hip roll axis.
+FOOT_Y = HIP_Y
+#: In single support the lateral ZMP reference sits this far (m) inside the stance ankle's line
+#: (toward the centre), so the body's sway over the stance foot stays short of its edge.
+ZMP_INSET_Y = 0.02
+#: The share of a swing at its start and at its end in which the foot moves only vertically.
+SWING_VERTICAL = 0.1
+#: The swing ends this high (m) above the ground and the foot is then set down in LANDING_S
+#: (s). The legs are position-stiff (a landing foot 0.5 mm below its reference took 855 N
+#: within 10 ms and bounced off, the joints ringing at 20-25 Hz); set down at ~5 mm/s the load
+#: builds over tens of ms.
+LANDING_HOVER_M = 0.0005
+LANDING_S = 0.1
 # Hip pitch axis in the pelvis frame, thigh (hip pitch axis -> knee) and shin (knee -> ankle).
 HIP_PITCH = np.array([0.05, -0.05])
 _THIGH = np.array(joint("l_leg_kny").xyz)[[0, 2]]
@@ -88,8 +105,10 @@ class GaitPlan:
     t: (T,) s; q: (T, J) rad and qd: (T, J) rad/s in JOINT_NAMES order; base: (T, 3) pelvis
     x (m), z (m), pitch (rad) in the world; com: (T, 3) m; zmp: (T,) m (x); stance: (T,) int,
     0 both feet, 1 left only, 2 right only; swing: (T,) int, number of the step in flight
-    (1-based, 0 none); feet: (T, 2, 2) ankle x, z of left and right (m);
-    step_starts: (N,) s, start of each single-support phase.
+    (1-based, 0 none); feet: (T, 2, 2) ankle x, z of left and right (m), their y being
+    +-FOOT_Y; step_starts: (N,) s, start of each single-support phase; base_y: (T,) m pelvis
+    y; zmp_y: (T,) m the lateral ZMP reference; legs: (T, 2, 2) m each leg's ankle from its
+    hip pitch axis, x and z in the leg's rolled plane (the sagittal IK's input).
     """
 
     params: GaitParams
@@ -103,6 +122,9 @@ class GaitPlan:
     swing: np.ndarray
     feet: np.ndarray
     step_starts: np.ndarray
+    base_y: np.ndarray
+    zmp_y: np.ndarray
+    legs: np.ndarray
 
 
 def preview_gains(
@@ -192,8 +214,21 @@ def _feet_and_zmp(p: GaitParams, t: np.ndarray) -> tuple[np.ndarray, ...]:
         zmp[ss] = stance_x
         s = (t[ss] - ts) / p.single_s
         start_x = pos[f]
-        feet[ss, f, 0] = start_x + (target - start_x) * _smooth(s)
-        feet[ss, f, 1] = ANKLE_HEIGHT + p.swing_height * 0.5 * (1 - np.cos(2 * np.pi * _smooth(s)))
+        # The foot lifts and lands straight up and down (no forward motion in the first and
+        # last SWING_VERTICAL share of the swing), and its height is a plain raised cosine:
+        # it leaves and meets the ground at zero vertical speed yet within tens of ms, where a
+        # minimum-jerk height skims within 1 mm of the ground for the last 0.12 s (a walker
+        # 1 mm low then touches down 0.12 s early, the foot still sliding forward).
+        reach = (s - SWING_VERTICAL) / (1 - 2 * SWING_VERTICAL)
+        feet[ss, f, 0] = start_x + (target - start_x) * _smooth(reach)
+        feet[ss, f, 1] = (
+            ANKLE_HEIGHT
+            + p.swing_height * 0.5 * (1 - np.cos(2 * np.pi * s))
+            + LANDING_HOVER_M * _smooth((s - 0.5) / 0.5)
+        )
+        # Set down: from the hover to the ground in the first LANDING_S of double support.
+        land = (t >= ts + p.single_s) & (t < ts + p.single_s + LANDING_S)
+        feet[land, f, 1] += LANDING_HOVER_M * (1 - _smooth((t[land] - ts - p.single_s) / LANDING_S))
         later = t >= ts + p.single_s
         feet[later, f, 0] = target
         stance[ss] = 2 - f  # 1 = left stands while the right swings
@@ -206,6 +241,17 @@ def _feet_and_zmp(p: GaitParams, t: np.ndarray) -> tuple[np.ndarray, ...]:
     ds = t >= t0
     zmp[ds] = zmp_prev + (end - zmp_prev) * np.clip((t[ds] - t0) / p.double_s, 0.0, 1.0)
     return feet, stance, swing, zmp, np.array(starts)
+
+
+def _lateral_zmp(p: GaitParams, t: np.ndarray, stance: np.ndarray) -> np.ndarray:
+    """ZMP y (T,) m: 0 between the feet while standing, ZMP_INSET_Y inside the stance ankle in
+    single support, moving linearly from one to the next in double support."""
+    side = FOOT_Y - ZMP_INSET_Y
+    target = np.where(stance == 1, side, np.where(stance == 2, -side, np.nan))
+    walk_end = p.duration_s - p.stand_end_s
+    target[(t < p.stand_start_s) | (t >= walk_end)] = 0.0
+    known = ~np.isnan(target)
+    return np.interp(t, t[known], target[known])
 
 
 def leg_ik(hip_to_ankle: np.ndarray) -> np.ndarray:
@@ -242,63 +288,93 @@ def leg_ik_one(dx: float, dz: float) -> tuple[float, float, float]:
     return hip, knee, -(hip + knee)
 
 
-def _joint_angles(base_x: np.ndarray, p: GaitParams, feet: np.ndarray) -> np.ndarray:
-    T = len(base_x)
+def _legs(base: np.ndarray, p: GaitParams, feet: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Hip roll (T, 2) rad and the sagittal IK's input (T, 2, 2) m of both legs.
+
+    base: (T, 2) pelvis x, y (m), level at p.pelvis_height; feet: (T, 2, 2) ankle x, z. The
+    leg from the hip roll axis (y = +-HIP_Y) to the ankle (y = +-FOOT_Y) is rolled by
+    atan2(dy, -dz) into its own plane, where the ankle lies r = |(dy, dz)| below the axis.
+    """
+    T = len(base)
+    roll = np.empty((T, 2))
+    planar = np.empty((T, 2, 2))
+    for f, sign in enumerate((1.0, -1.0)):
+        dx = feet[:, f, 0] - base[:, 0]
+        dy = sign * FOOT_Y - (base[:, 1] + sign * HIP_Y)
+        dz = feet[:, f, 1] - p.pelvis_height
+        roll[:, f] = np.arctan2(dy, -dz)
+        planar[:, f, 0] = dx - HIP_PITCH[0]
+        planar[:, f, 1] = -np.hypot(dy, dz) - HIP_PITCH[1]
+    return roll, planar
+
+
+def _joint_angles(base: np.ndarray, p: GaitParams, feet: np.ndarray) -> np.ndarray:
+    """Joint angles (T, J) rad for pelvis x, y (T, 2) m and ankles (T, 2, 2) m (`_legs`)."""
+    T = len(base)
     q = np.zeros((T, len(JOINT_NAMES)))
     for name, value in REST_POSE.items():
         q[:, JOINT_NAMES.index(name)] = value
-    hip = np.stack([base_x + HIP_PITCH[0], np.full(T, p.pelvis_height + HIP_PITCH[1])], axis=1)
+    roll, planar = _legs(base, p, feet)
     for f, side in enumerate(("l", "r")):
-        angles = leg_ik(feet[:, f, :] - hip)
+        angles = leg_ik(planar[:, f])
         for k, part in enumerate(("hpy", "kny", "aky")):
             q[:, JOINT_NAMES.index(f"{side}_leg_{part}")] = angles[:, k]
+        q[:, JOINT_NAMES.index(f"{side}_leg_hpx")] = roll[:, f]
+        q[:, JOINT_NAMES.index(f"{side}_leg_akx")] = -roll[:, f]  # the foot stays flat
     return q
 
 
-def _multibody_zmp(
-    com_model: object, q: np.ndarray, base_x: np.ndarray, p: GaitParams
-) -> np.ndarray:
-    """ZMP x (T,) m of the planned motion from every link's CoM (link rotations neglected)."""
+def _multibody_zmp(com_model: object, q: np.ndarray, base: np.ndarray, p: GaitParams) -> np.ndarray:
+    """ZMP x, y (T, 2) m of the planned motion from every link's CoM (link rotations
+    neglected); base: (T, 2) pelvis x, y (m)."""
     local, mass = com_model.link_coms(q)
     local, mass = local.numpy(), mass.numpy()
-    x = local[:, :, 0] + base_x[:, None]
     z = local[:, :, 2] + p.pelvis_height
-    xdd = np.gradient(np.gradient(x, p.dt, axis=0), p.dt, axis=0)
     zdd = np.gradient(np.gradient(z, p.dt, axis=0), p.dt, axis=0)
-    num = ((zdd + GRAVITY) * x - xdd * z) @ mass
-    return num / ((zdd + GRAVITY) @ mass)
+    out = np.empty((len(base), 2))
+    for a in (0, 1):
+        x = local[:, :, a] + base[:, a, None]
+        xdd = np.gradient(np.gradient(x, p.dt, axis=0), p.dt, axis=0)
+        out[:, a] = (((zdd + GRAVITY) * x - xdd * z) @ mass) / ((zdd + GRAVITY) @ mass)
+    return out
 
 
 def plan_walk(params: GaitParams | None = None) -> GaitPlan:
-    """Plan the walk: ZMP reference -> CoM by preview control -> pelvis x and joint angles."""
+    """Plan the walk: ZMP reference -> CoM by preview control -> pelvis x, y and joint angles."""
     p = GaitParams() if params is None else params
     T = round(p.duration_s / p.dt) + 1
     t = np.arange(T) * p.dt
-    feet, stance, swing, zmp, starts = _feet_and_zmp(p, t)
+    feet, stance, swing, zmp_x, starts = _feet_and_zmp(p, t)
+    zmp = np.stack([zmp_x, _lateral_zmp(p, t, stance)], axis=1)
     com_model = CenterOfMass()
-    q0 = _joint_angles(np.zeros(1), p, feet[:1])
+    q0 = _joint_angles(np.zeros((1, 2)), p, feet[:1])
     zc = p.pelvis_height + float(com_model.position(q0)[0, 2])
     horizon = round(p.preview_s / p.dt)
-    com_x = _com_by_preview(zmp, p.dt, zc, horizon)
-    base_x = com_x.copy()
+    com = np.stack([_com_by_preview(zmp[:, a], p.dt, zc, horizon) for a in (0, 1)], axis=1)
+    base = com.copy()
     for _ in range(p.zmp_iterations):
-        for _ in range(3):  # fixed point: pelvis x so that the whole-body CoM lands on com_x
-            q = _joint_angles(base_x, p, feet)
-            local = com_model.position(q).numpy()
-            base_x = com_x - local[:, 0]
+        for _ in range(3):  # fixed point: pelvis x, y so that the whole-body CoM lands on com
+            q = _joint_angles(base, p, feet)
+            base = com - com_model.position(q).numpy()[:, :2]
         # Second stage (Kajita 2003, sec. 4): the cart-table model ignores how the legs
         # swing; preview the multi-body ZMP's error and shift the CoM to cancel it.
-        q = _joint_angles(base_x, p, feet)
-        error = zmp - _multibody_zmp(com_model, q, base_x, p)
+        q = _joint_angles(base, p, feet)
+        error = zmp - _multibody_zmp(com_model, q, base, p)
         error[:5] = 0.0  # one-sided differences at the ends are not accelerations
         error[-5:] = 0.0
-        com_x = com_x + _com_by_preview(error, p.dt, zc, horizon)
+        com = com + np.stack(
+            [_com_by_preview(error[:, a], p.dt, zc, horizon) for a in (0, 1)], axis=1
+        )
     for _ in range(3):
-        q = _joint_angles(base_x, p, feet)
-        base_x = com_x - com_model.position(q).numpy()[:, 0]
-    q = _joint_angles(base_x, p, feet)
+        q = _joint_angles(base, p, feet)
+        base = com - com_model.position(q).numpy()[:, :2]
+    q = _joint_angles(base, p, feet)
     local = com_model.position(q).numpy()
-    com = np.stack([base_x + local[:, 0], local[:, 1], p.pelvis_height + local[:, 2]], axis=1)
-    base = np.stack([base_x, np.full(T, p.pelvis_height), np.zeros(T)], axis=1)
+    com3 = np.concatenate([base + local[:, :2], p.pelvis_height + local[:, 2:3]], axis=1)
+    pose = np.stack([base[:, 0], np.full(T, p.pelvis_height), np.zeros(T)], axis=1)
     qd = np.gradient(q, p.dt, axis=0)
-    return GaitPlan(p, t, q, qd, base, com, zmp, stance, swing, feet, starts)
+    legs = _legs(base, p, feet)[1]
+    return GaitPlan(
+        p, t, q, qd, pose, com3, zmp[:, 0], stance, swing, feet, starts, base[:, 1], zmp[:, 1],
+        legs,
+    )  # fmt: skip

@@ -15,18 +15,18 @@ import numpy as np
 
 from trajcheck.simulate.balance import Balancer, lerp
 from trajcheck.simulate.controller import pd_torque
-from trajcheck.simulate.feedforward import nominal
+from trajcheck.simulate.feedforward import nominal, pelvis_position
 from trajcheck.simulate.gait import GaitParams, GaitPlan, footholds
 from trajcheck.simulate.scenario import Fault, Scenario
 from trajcheck.simulate.sensors import foot_wrench
 from trajcheck.simulate.world import DT, World
 
-__all__ = ["RunResult", "simulate_run"]
+__all__ = ["RunResult", "roll_pitch_yaw", "simulate_run"]
 
-#: A fall is declared when the pelvis is this low (m) or pitched this far (rad).
+#: A fall is declared when the pelvis is this low (m) or pitched or rolled this far (rad).
 FALL_HEIGHT_M = 0.6
 FALL_PITCH_RAD = 0.6
-#: The fall starts where the base last left this band around the plan (m, rad).
+#: The fall starts where the base last left this band around the plan (m, rad: pitch and roll).
 FALL_ONSET_DZ_M = 0.02
 FALL_ONSET_PITCH_RAD = 0.05
 SENSOR_FAULTS = frozenset({"encoder_bias", "encoder_noise", "effort_gain"})
@@ -95,22 +95,27 @@ def _trip_box(plan: GaitPlan, fault: Fault, rng: np.random.Generator) -> tuple[n
     return np.array([x, y, fault.height_m / 2]), size
 
 
-def _fall_start(t: np.ndarray, base: np.ndarray, plan_z: float) -> tuple[float | None, int]:
-    """(fall start s or None, index where the fall is declared)."""
-    z, pitch = base[:, 2], base[:, 1]
-    down = np.flatnonzero((z < FALL_HEIGHT_M) | (np.abs(pitch) > FALL_PITCH_RAD))
+def _fall_start(
+    t: np.ndarray, z: np.ndarray, tilt: np.ndarray, plan_z: float
+) -> tuple[float | None, int]:
+    """(fall start s or None, index where the fall is declared); z: (T,) pelvis height m,
+    tilt: (T,) the larger of |roll| and |pitch| (rad)."""
+    down = np.flatnonzero((z < FALL_HEIGHT_M) | (tilt > FALL_PITCH_RAD))
     if len(down) == 0:
         return None, -1
     k = int(down[0])
-    calm = (np.abs(z[:k] - plan_z) < FALL_ONSET_DZ_M) & (np.abs(pitch[:k]) < FALL_ONSET_PITCH_RAD)
+    calm = (np.abs(z[:k] - plan_z) < FALL_ONSET_DZ_M) & (tilt[:k] < FALL_ONSET_PITCH_RAD)
     start = int(np.flatnonzero(calm)[-1]) + 1 if calm.any() else 0
     return float(t[start]), k
 
 
-def _pitch_of(quat: np.ndarray) -> np.ndarray:
-    """Pitch (rad) of xyzw quaternions (T, 4) that rotate about y only."""
+def roll_pitch_yaw(quat: np.ndarray) -> np.ndarray:
+    """Roll, pitch, yaw (T, 3) rad (z-y-x Tait-Bryan angles) of xyzw quaternions (T, 4)."""
     x, y, z, w = quat.T
-    return np.arcsin(np.clip(2 * (w * y - z * x), -1.0, 1.0))
+    roll = np.arctan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
+    pitch = np.arcsin(np.clip(2 * (w * y - z * x), -1.0, 1.0))
+    yaw = np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+    return np.stack([roll, pitch, yaw], axis=1)
 
 
 def simulate_run(
@@ -141,7 +146,7 @@ def simulate_run(
 
     world = World(p.pelvis_height)
     try:
-        world.reset(plan.q[0], plan.base[0])
+        world.reset(plan.q[0], pelvis_position(plan, 0))
         physical = sorted(
             (f for f in scenario.faults if f.kind not in SENSOR_FAULTS | {"trip", "push"}),
             key=lambda f: f.onset_s,
@@ -166,15 +171,15 @@ def simulate_run(
             while pending and pending[0].onset_s <= t + 1e-9:
                 _apply(world, pending.pop(0))
             q[k], qd[k] = world.joints()
-            bpos[k], bquat[k], blin[k], bang[k] = world.base()
+            pos, orn, lin, ang = world.base()
+            bpos[k], bquat[k], blin[k], bang[k] = pos, orn, lin, ang
             (left, right), (cl, cr), touched = world.foot_state()
             contacts[k] = cl, cr
             ankle_pos[k] = left[0], right[0]
             ankle_quat[k] = left[1], right[1]
             qr, tau_fb = balance.step(
-                k, bpos[k, 0], blin[k, 0], (left[0][0], right[0][0]), (cl[0], cr[0]), q_ref[k],
-                tau_ff[k], DT,
-            )  # fmt: skip
+                k, pos, orn, lin, (left[0], right[0]), (cl[0], cr[0]), q_ref[k], tau_ff[k], DT
+            )
             if box is not None and contact_s is None and box in touched:
                 contact_s = t - DT  # the contact arose during the last step
             effort[k] = pd_torque(q[k], qd[k], qr, qd_ref[k], tau_fb)
@@ -187,8 +192,8 @@ def simulate_run(
         world.close()
 
     t_arr = np.arange(T) * DT
-    base = np.stack([bpos[:, 0], _pitch_of(bquat), bpos[:, 2]], axis=1)
-    fall_s, _ = _fall_start(t_arr, base, p.pelvis_height)
+    tilt = np.abs(roll_pitch_yaw(bquat)[:, :2]).max(axis=1)
+    fall_s, _ = _fall_start(t_arr, bpos[:, 2], tilt, p.pelvis_height)
     truth = _truth(scenario, seed, p, fall_s, contact_s, t_arr[-1], delay)
     wrench = np.stack(
         [

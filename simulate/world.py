@@ -1,4 +1,4 @@
-"""The PyBullet world: ground, the planar-based robot, physical faults, obstacles and pushes.
+"""The PyBullet world: ground, the free-floating robot, physical faults, obstacles and pushes.
 
 One `World` owns one DIRECT-mode physics client (no GUI, no shared global state), so several
 can live in one process and a process pool needs nothing but 'spawn'.
@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from trajcheck.core.files import write_text_atomic
-from trajcheck.core.robot import BASE_JOINT_NAMES, JOINT_NAMES, LINK_NAMES, urdf_text
+from trajcheck.core.robot import JOINT_NAMES, LINK_NAMES, urdf_text
 from trajcheck.simulate.bullet import direct_client, pybullet
 from trajcheck.simulate.sensors import contact_sums
 
@@ -28,6 +28,10 @@ FOOT_FRICTION = 1.5
 #: pyramid at 50 iterations slips 6.5 mm (+4.5 %), near 100 iterations with the cone (4 mm,
 #: +1-3 %), which cost 1.5x the step time. Friction anchors changed nothing measurable.
 CONE_FRICTION = 0
+#: Friction anchors on the soles: without them a stance foot turns on the ground about its
+#: normal (measured on 3-step walks with the free base: pelvis yaw drifts to 0.11 rad while
+#: the hip yaw joints hold within 0.005 rad; with anchors yaw stays within 0.04 rad).
+FOOT_ANCHOR = 0
 
 
 @dataclass
@@ -43,7 +47,7 @@ class State:
 
 
 class World:
-    """Ground plane plus the robot on its sagittal-plane base, ready to step at `DT`."""
+    """Ground plane plus the robot, its pelvis free in space, ready to step at `DT`."""
 
     def __init__(self, pelvis_height: float) -> None:
         self.client = direct_client()
@@ -60,13 +64,15 @@ class World:
         self.pelvis_height = pelvis_height
         # PyBullet reads the robot from a file: a private scratch folder, removed at once.
         with tempfile.TemporaryDirectory(prefix="trajcheck_") as scratch:
-            path = write_text_atomic(
-                Path(scratch) / "robot.urdf",
-                urdf_text(planar_base=True, pelvis_height=pelvis_height),
-            )
+            path = write_text_atomic(Path(scratch) / "robot.urdf", urdf_text())
             self.robot = c.loadURDF(
-                str(path), useFixedBase=True, flags=pybullet.URDF_USE_INERTIA_FROM_FILE
+                str(path), useFixedBase=False, flags=pybullet.URDF_USE_INERTIA_FROM_FILE
             )
+        # PyBullet's base frame is the pelvis's inertial frame; the pelvis link frame is this
+        # transform away from it (pelvis <- inertial).
+        info = c.getDynamicsInfo(self.robot, -1)
+        self._inertial = (tuple(info[3]), tuple(info[4]))
+        self._to_link = pybullet.invertTransform(*self._inertial)
         by_joint = {}
         by_link = {}
         for i in range(c.getNumJoints(self.robot)):
@@ -74,14 +80,14 @@ class World:
             by_joint[info[1].decode()] = i
             by_link[info[12].decode()] = i
         self.joint_index = [by_joint[n] for n in JOINT_NAMES]
-        self.base_index = [by_joint[n] for n in BASE_JOINT_NAMES]
+        by_link["pelvis"] = -1  # the root link
         self.link_index = {n: by_link[n] for n in LINK_NAMES}
-        self.pelvis = by_link["pelvis"]
+        self.pelvis = -1
         self.feet = [by_link["l_foot"], by_link["r_foot"]]
         for foot in ("l_foot", "r_foot"):
             c.changeDynamics(self.robot, by_link[foot], lateralFriction=FOOT_FRICTION)
         # The default motors hold every joint rigidly: release them (torque control from here).
-        every = self.base_index + self.joint_index
+        every = self.joint_index
         c.setJointMotorControlArray(
             self.robot, every, pybullet.VELOCITY_CONTROL, forces=[0.0] * len(every)
         )
@@ -93,15 +99,19 @@ class World:
         self.client.disconnect()
 
     # -- state ----------------------------------------------------------------------------------
-    def reset(self, q: np.ndarray, base: np.ndarray) -> None:
-        """Place the robot: q (J,) rad; base (3,) pelvis x (m), z (m), pitch (rad); at rest."""
+    def reset(
+        self, q: np.ndarray, position: np.ndarray, orientation: tuple = (0.0, 0.0, 0.0, 1.0)
+    ) -> None:
+        """Place the robot at rest: q (J,) rad; the pelvis link frame at position (3,) m with
+        orientation (4,) xyzw in the world."""
         c = self.client
         for i, value in zip(self.joint_index, q, strict=True):
             c.resetJointState(self.robot, i, float(value), 0.0)
-        x, z, pitch = base
-        c.resetJointState(self.robot, self.base_index[0], float(x), 0.0)
-        c.resetJointState(self.robot, self.base_index[1], float(z - self.pelvis_height), 0.0)
-        c.resetJointState(self.robot, self.base_index[2], float(pitch), 0.0)
+        pos, orn = c.multiplyTransforms(
+            [float(v) for v in position], [float(v) for v in orientation], *self._inertial
+        )
+        c.resetBasePositionAndOrientation(self.robot, pos, orn)
+        c.resetBaseVelocity(self.robot, [0.0, 0.0, 0.0], [0.0, 0.0, 0.0])
 
     def joints(self) -> tuple[list[float], list[float]]:
         """Joint positions (J,) rad and velocities (J,) rad/s, as lists (rows to store)."""
@@ -112,14 +122,18 @@ class World:
 
     def base(self) -> tuple[tuple[float, ...], ...]:
         """Pelvis position (3,) m, quaternion (4,) xyzw, linear (3,) m/s, angular (3,) rad/s."""
-        s = pybullet.getLinkState(
-            self.robot,
-            self.pelvis,
-            computeLinkVelocity=1,
-            computeForwardKinematics=1,
-            physicsClientId=self._id,
+        cid = self._id
+        p, o = pybullet.getBasePositionAndOrientation(self.robot, physicsClientId=cid)
+        v, w = pybullet.getBaseVelocity(self.robot, physicsClientId=cid)
+        pos, orn = pybullet.multiplyTransforms(p, o, *self._to_link, physicsClientId=cid)
+        # The link origin moves with the inertial frame's velocity plus w x (origin - CoM).
+        rx, ry, rz = pos[0] - p[0], pos[1] - p[1], pos[2] - p[2]
+        lin = (
+            v[0] + w[1] * rz - w[2] * ry,
+            v[1] + w[2] * rx - w[0] * rz,
+            v[2] + w[0] * ry - w[1] * rx,
         )
-        return s[4], s[5], s[6], s[7]
+        return pos, orn, lin, w
 
     def foot_state(self) -> tuple[tuple, list[tuple[float, ...]], set[int]]:
         """The feet and the robot's contacts now: (frames, contacts, touched).
@@ -145,7 +159,10 @@ class World:
         pos, mass = [], []
         for name in LINK_NAMES:
             i = self.link_index[name]
-            pos.append(c.getLinkState(self.robot, i, computeForwardKinematics=1)[0])
+            if i == -1:
+                pos.append(c.getBasePositionAndOrientation(self.robot)[0])
+            else:
+                pos.append(c.getLinkState(self.robot, i, computeForwardKinematics=1)[0])
             mass.append(c.getDynamicsInfo(self.robot, i)[0])
         return np.asarray(pos), np.asarray(mass)
 
@@ -218,7 +235,5 @@ class World:
 
     def push(self, force: np.ndarray) -> None:
         """Apply force (3,) N at the pelvis CoM for the next step (world frame)."""
-        pos = self.client.getLinkState(self.robot, self.pelvis)[0]
-        self.client.applyExternalForce(
-            self.robot, self.pelvis, force.tolist(), pos, pybullet.WORLD_FRAME
-        )
+        pos = self.client.getBasePositionAndOrientation(self.robot)[0]
+        self.client.applyExternalForce(self.robot, -1, force.tolist(), pos, pybullet.WORLD_FRAME)

@@ -28,6 +28,8 @@ from trajcheck.simulate import (
 from trajcheck.simulate.bullet import direct_client, pybullet
 from trajcheck.simulate.controller import KD, KP
 from trajcheck.simulate.feedforward import nominal
+from trajcheck.simulate.gait_quality import gait_quality
+from trajcheck.simulate.scenario import RecordingOptions
 from trajcheck.simulate.world import DT
 
 
@@ -153,3 +155,39 @@ def test_bench_full_length_acceptance():
             f"CoM z {z[i]:.3f} -> {low:.3f} m within 1.5 s"
         )
     print(f"trip: {falls}/10 fell")
+    assert falls == 10
+
+
+def test_bench_3d_walk_acceptance_on_20_new_seeds():
+    """Issue 12's acceptance of the 3D walker on 20 normal full-length runs with seeds no
+    test uses (batch seed 1000): every run completes; the CoM sways toward the stance foot in
+    every single-support phase, peak to peak >= 2 cm; pelvis roll and pitch within 0.1 rad;
+    every joint's content above 20 Hz (RMS) below the position sensor's noise; advance
+    within 5 % of planned."""
+    normal = load_scenario("normal")
+    noise = RecordingOptions().position_noise
+    rows = []
+    print()
+    for k in range(20):
+        run = simulate_run(normal, run_seed(1000, k))
+        g = gait_quality(run)
+        worst = int(np.argmax(g.chatter))
+        ok = (
+            not run.fell
+            and g.sways_with_steps
+            and g.sway_pp_m >= 0.02
+            and max(g.max_roll_rad, g.max_pitch_rad) <= 0.1
+            and g.chatter.max() < noise
+            and abs(g.advance_error) <= 0.05
+        )
+        rows.append(ok)
+        print(
+            f"run {k:2d}: fell {run.fell}, CoM y p-p {g.sway_pp_m * 100:.1f} cm, stance sway "
+            f"{len(g.stance_sway)} phases min |y| {np.abs(g.stance_sway[:, 1]).min() * 100:.1f}"
+            f" cm, with steps {g.sways_with_steps}, roll {g.max_roll_rad:.3f} pitch "
+            f"{g.max_pitch_rad:.3f} yaw {g.max_yaw_rad:.3f} rad, chatter max "
+            f"{g.chatter.max() * 1e3:.3f} mrad ({JOINT_NAMES[worst]}; noise {noise * 1e3:.3f}), "
+            f"advance {g.advance_m:.3f} m ({g.advance_error * 100:+.1f} %) -> {ok}"
+        )
+    print(f"accepted {sum(rows)}/20; load {os.getloadavg()}")
+    assert all(rows)

@@ -11,9 +11,13 @@ from trajcheck.simulate import JOINT_NAMES, robot_urdf_path
 from trajcheck.simulate.feedforward import nominal
 from trajcheck.simulate.gait import (
     ANKLE_HEIGHT,
+    FOOT_Y,
     GRAVITY,
     HIP_PITCH,
+    LANDING_HOVER_M,
+    LANDING_S,
     SOLE_CENTRE_X,
+    ZMP_INSET_Y,
     footholds,
     leg_ik,
     leg_ik_one,
@@ -63,9 +67,30 @@ def test_plan_follows_its_zmp_and_lands_on_its_footholds(make_reduced):
     for i, (f, target) in enumerate(zip(swing, targets, strict=True)):
         end = np.flatnonzero(plan.swing == i + 1)[-1] + 1
         assert plan.feet[end, f, 0] == pytest.approx(target)
-        assert plan.feet[end, f, 1] == pytest.approx(ANKLE_HEIGHT)
+        # The swing ends LANDING_HOVER_M above the ground, set down within LANDING_S.
+        assert plan.feet[end, f, 1] == pytest.approx(ANKLE_HEIGHT + LANDING_HOVER_M, abs=1e-6)
+        down = end + round(LANDING_S / p.dt)
+        assert plan.feet[down, f, 1] == pytest.approx(ANKLE_HEIGHT)
     assert plan.feet[:, :, 1].max() == pytest.approx(ANKLE_HEIGHT + p.swing_height, abs=1e-4)
     assert plan.base[-1, 0] - plan.base[0, 0] == pytest.approx(p.distance_m, abs=0.01)
+
+
+def test_plan_sways_over_the_stance_foot(make_reduced):
+    plan = nominal(make_reduced("normal").gait_params()).plan
+    side = FOOT_Y - ZMP_INSET_Y
+    np.testing.assert_allclose(plan.zmp_y[plan.stance == 1], side)
+    np.testing.assert_allclose(plan.zmp_y[plan.stance == 2], -side)
+    assert plan.zmp_y[0] == 0.0
+    assert plan.zmp_y[-1] == 0.0
+    # The CoM follows the lateral ZMP: toward the stance foot in every single support, by
+    # a few cm (the cart-table's CoM swings less far than its ZMP), and back to the centre.
+    for stance, sign in ((1, 1.0), (2, -1.0)):
+        assert (sign * plan.com[plan.stance == stance, 1]).min() > 0.01
+    assert abs(plan.com[-1, 1]) < 1e-3
+    # The feet stay flat: hip roll and ankle roll cancel.
+    for side_ in "lr":
+        hpx, akx = (JOINT_NAMES.index(f"{side_}_leg_{j}") for j in ("hpx", "akx"))
+        np.testing.assert_allclose(plan.q[:, hpx], -plan.q[:, akx])
 
 
 def test_the_nominal_pass_is_read_back_from_its_disk_cache(make_reduced, monkeypatch):

@@ -27,9 +27,8 @@ def test_matches_pybullet_over_a_recorded_run(com, sim_run):
     try:
         expected = []
         for k in rows:
-            # Put PyBullet in the recorded state: joints and the planar base.
-            pitch = 2 * np.arctan2(run.base_quat[k, 1], run.base_quat[k, 3])
-            world.reset(run.q[k], np.array([run.base_pos[k, 0], run.base_pos[k, 2], pitch]))
+            # Put PyBullet in the recorded state: joints and the free base's pose.
+            world.reset(run.q[k], run.base_pos[k], run.base_quat[k])
             expected.append(_pybullet_com(world))
     finally:
         world.close()

@@ -403,7 +403,8 @@ def test_joint_inertia_is_the_robots_mass_matrix_diagonal():
         q = [0.0] * len(movable)
         for name, value in REST_POSE.items():
             q[movable.index(world.joint_index[JOINT_NAMES.index(name)])] = value
-        diagonal = np.diag(np.array(c.calculateMassMatrix(world.robot, q)))
+        # The free base's 6 coordinates come first; the joint block is the fixed-base one.
+        diagonal = np.diag(np.array(c.calculateMassMatrix(world.robot, q)))[-len(movable) :]
     finally:
         world.close()
     got = [diagonal[movable.index(world.joint_index[k])] for k in range(len(JOINT_NAMES))]

@@ -34,8 +34,10 @@ QUIET = RecordingOptions(
 
 
 def _standing(run) -> slice:
-    """Sim steps of the first stand, after the contact transient and before the first step."""
-    return slice(200, round(1.45 / 0.001))
+    """Sim steps of the first stand, after the contact transient and before the weight shift
+    toward the first stance foot (the lateral ZMP preview starts it ~0.8 s ahead of the first
+    step: pelvis y 0.7 mm at 0.7 s, 2.6 mm at 1.0 s, 14 mm at 1.5 s)."""
+    return slice(200, round(0.7 / 0.001))
 
 
 def test_standing_feet_carry_the_weight(sim_run):
@@ -73,7 +75,7 @@ def test_imu_reads_gravity_at_rest_and_the_pelvis_motion_while_walking(sim_run):
     rec = record(run, QUIET, np.random.default_rng(0))
     s = rec.sensors
     k = np.round((rec.stamp_ns - rec.truth["sim_start_ns"]) * 1e-6).astype(int)
-    still = (k > 200) & (k < 1450)
+    still = (k > 200) & (k < 700)  # `_standing`
     np.testing.assert_allclose(s.linear_acceleration[still].mean(axis=0), [0, 0, 9.81], atol=0.05)
     assert np.abs(s.angular_velocity[still]).max() < 0.01
     np.testing.assert_allclose(s.orientation, run.base_quat[k])

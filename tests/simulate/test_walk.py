@@ -11,6 +11,8 @@ import pytest
 
 from trajcheck.simulate import JOINT_NAMES, CenterOfMass, simulate_run
 from trajcheck.simulate.controller import EFFORT_LIMITS
+from trajcheck.simulate.gait_quality import gait_quality
+from trajcheck.simulate.scenario import RecordingOptions
 
 KNEE = JOINT_NAMES.index("l_leg_kny")
 pytestmark = pytest.mark.slow
@@ -31,6 +33,20 @@ def test_normal_runs_complete_the_walk(sim_run, seed):
     assert not run.fell
     assert run.truth["anomalous_intervals_s"] == []
     assert run.truth["fault_onset_s"] is None
+
+
+def test_walks_in_3d_swaying_level_and_without_chatter(sim_run):
+    """Issue 12's acceptance on one short run (the 20-run study at full length is in
+    tests/benchmarks/test_bench_simulate.py)."""
+    g = gait_quality(sim_run("normal", 1))
+    assert g.sways_with_steps
+    assert len(g.stance_sway) == 3
+    assert np.abs(g.stance_sway[:, 1]).min() > 0.01
+    assert g.sway_pp_m >= 0.02
+    assert max(g.max_roll_rad, g.max_pitch_rad) < 0.1
+    assert g.max_yaw_rad < 0.05  # the pelvis does not turn
+    assert g.chatter.max() < RecordingOptions().position_noise
+    assert abs(g.advance_error) < 0.05
 
 
 def test_same_seed_same_run_bit_for_bit(sim_run, make_reduced):
@@ -59,7 +75,10 @@ def test_heavy_shank_completes_and_shows_in_knee_effort(sim_run):
     assert not run.fell
     assert run.base_pos[:, 2].min() > 0.6
     m = min(len(run.t), len(normal.t))  # same seed: same timing, so samples line up
-    assert _rms(run.effort[:m, KNEE] - normal.effort[:m, KNEE]) > 5.0
+    # The 3D walker: 3.6 N m on this run, 4.4-4.5 at full length (docs/benchmarks.md); the
+    # planar walker's 14-17 N m came with its larger tracking errors.
+    assert _rms(run.effort[:m, KNEE] - normal.effort[:m, KNEE]) > 2.5
+    assert np.abs(run.q[:m, KNEE] - normal.q[:m, KNEE]).max() > 0.005  # rad
 
 
 def test_degraded_knee_completes_and_tracks_worse(sim_run):
