@@ -61,6 +61,29 @@ class RunStatistic:
     smoothed: np.ndarray
 
 
+def _windowed_means(
+    t: np.ndarray, score: np.ndarray, *, window_s: float, cap: float, min_samples: int
+) -> np.ndarray:
+    """(N, G) per group the mean of min(score, cap) over |t' - t| <= window_s / 2, unknown
+    samples left out; NaN at unknown samples and where the window has < min_samples known.
+    t: (N,) seconds, sorted; score: (N, G), NaN = unknown."""
+    smoothed = np.full(score.shape, np.nan)
+    lo = np.searchsorted(t, t - window_s / 2, side="left")
+    hi = np.searchsorted(t, t + window_s / 2, side="right")
+    for g in range(score.shape[1]):
+        known = np.isfinite(score[:, g])
+        if not known.any():
+            continue
+        v = np.where(known, np.minimum(score[:, g], cap), 0.0)
+        cs = np.concatenate([[0.0], np.cumsum(v)])
+        cn = np.concatenate([[0], np.cumsum(known)])
+        n = cn[hi] - cn[lo]
+        mean = (cs[hi] - cs[lo]) / np.maximum(n, 1)
+        mean[(n < min_samples) | ~known] = np.nan
+        smoothed[:, g] = mean
+    return smoothed
+
+
 def run_statistic(
     t: np.ndarray, score: np.ndarray, *, window_s: float, cap: float, min_samples: int = 3
 ) -> RunStatistic:
@@ -73,20 +96,7 @@ def run_statistic(
     smoothed: (N,) max over groups of the windowed means.
     """
     sc = score[:, None] if score.ndim == 1 else score
-    smoothed = np.full(sc.shape, np.nan)
-    lo = np.searchsorted(t, t - window_s / 2, side="left")
-    hi = np.searchsorted(t, t + window_s / 2, side="right")
-    for g in range(sc.shape[1]):
-        known = np.isfinite(sc[:, g])
-        if not known.any():
-            continue
-        v = np.where(known, np.minimum(sc[:, g], cap), 0.0)
-        cs = np.concatenate([[0.0], np.cumsum(v)])
-        cn = np.concatenate([[0], np.cumsum(known)])
-        n = cn[hi] - cn[lo]
-        mean = (cs[hi] - cs[lo]) / np.maximum(n, 1)
-        mean[(n < min_samples) | ~known] = np.nan
-        smoothed[:, g] = mean
+    smoothed = _windowed_means(t, sc, window_s=window_s, cap=cap, min_samples=min_samples)
     finite = np.isfinite(smoothed)
     per_sample = np.where(finite.any(1), np.nanmax(np.where(finite, smoothed, -np.inf), 1), np.nan)
     value = float(np.nanmax(per_sample)) if np.isfinite(per_sample).any() else 0.0
@@ -114,13 +124,27 @@ def run_mean_statistic(
 
 
 def first_alarm(
-    t: np.ndarray, score: np.ndarray, smoothed: np.ndarray, threshold: float, window_s: float
+    t: np.ndarray,
+    score: np.ndarray,
+    smoothed: np.ndarray,
+    threshold: float,
+    window_s: float,
+    *,
+    group_score: np.ndarray | None = None,
+    cap: float = 10.0,
+    min_samples: int = 3,
 ) -> float:
-    """Time of the first sample above its threshold inside the first window above `threshold`.
+    """Time of the first alarm: the first sample inside the first window above `threshold`
+    that carries the alarm's evidence (docs/method.md §6.4).
 
-    Falls back to the start of that window when it holds no single exceeding sample; NaN when
-    no window exceeds. t: (N,) seconds sorted; score, smoothed: (N,).
+    With group_score (N, G) (the detector): in the first window where some group's windowed
+    mean exceeds `threshold`, the first sample of that group (the largest mean there) whose own
+    score exceeds `threshold`; the window's centre where none does. Without (one score per
+    sample, the baselines): the first sample with score > 1 inside that window, else its start.
+    NaN when no window exceeds. t: (N,) seconds sorted; score, smoothed: (N,).
     """
+    if group_score is not None:
+        return _first_group_alarm(t, group_score, threshold, window_s, cap, min_samples)
     over = np.flatnonzero(np.nan_to_num(smoothed, nan=-np.inf) > threshold)
     if over.size == 0:
         return float("nan")
@@ -128,6 +152,31 @@ def first_alarm(
     inside = (t >= centre - window_s / 2) & (t <= centre + window_s / 2)
     hits = np.flatnonzero(inside & (np.nan_to_num(score, nan=0.0) > 1.0))
     return float(t[hits[0]]) if hits.size else float(centre - window_s / 2)
+
+
+def _first_group_alarm(
+    t: np.ndarray,
+    group_score: np.ndarray,
+    threshold: float,
+    window_s: float,
+    cap: float,
+    min_samples: int,
+) -> float:
+    """`first_alarm` located by the crossing group's own samples. With tens of groups some group
+    is over the sample threshold at a large share of normal samples (42 % of held-out walks'
+    samples with 58 groups, §6.5), so "any sample over 1" in the window marks its start, not
+    the evidence."""
+    means = _windowed_means(t, group_score, window_s=window_s, cap=cap, min_samples=min_samples)
+    over = np.nan_to_num(means, nan=-np.inf) > threshold
+    rows = np.flatnonzero(over.any(1))
+    if rows.size == 0:
+        return float("nan")
+    i = rows[0]
+    g = int(np.argmax(np.where(over[i], means[i], -np.inf)))
+    centre = t[i]
+    inside = (t >= centre - window_s / 2) & (t <= centre + window_s / 2)
+    hits = np.flatnonzero(inside & (np.nan_to_num(group_score[:, g], nan=0.0) > threshold))
+    return float(t[hits[0]]) if hits.size else float(centre)
 
 
 # -- the run threshold rule (docs/method.md §6.3) -----------------------------------------------

@@ -523,11 +523,15 @@ def _first_anomaly(
 ) -> float:
     """Seconds on the run's t of the first alarm; NaN where the run is not anomalous."""
     if rs.statistic > thr_w:
-        return first_alarm(t, rs.score, rs.smoothed, thr_w, det.smooth_s)
+        return first_alarm(
+            t, rs.score, rs.smoothed, thr_w, det.smooth_s, group_score=rs.group_score, cap=det.cap
+        )
     if not anomalous:
         return float("nan")
     # Only the whole-run mean is over: the first window over the sample threshold.
-    first = first_alarm(t, rs.score, rs.smoothed, 1.0, det.smooth_s)
+    first = first_alarm(
+        t, rs.score, rs.smoothed, 1.0, det.smooth_s, group_score=rs.group_score, cap=det.cap
+    )
     if np.isnan(first) and (rs.label == 1).any():
         first = float(t[np.flatnonzero(rs.label == 1)[0]])
     return first

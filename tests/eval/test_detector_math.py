@@ -409,6 +409,25 @@ def test_run_statistic_is_the_max_windowed_mean_of_capped_scores() -> None:
     assert np.isnan(first_alarm(t, score, st.smoothed, 20.0, 0.195))
 
 
+def test_first_alarm_is_located_by_the_crossing_groups_own_samples() -> None:
+    # Group 0 is over the sample threshold here and there (as some of tens of normal groups
+    # are at many samples); group 1 carries a burst from t = 1.0 s, the alarm's evidence.
+    t = np.arange(300) * 0.01
+    score = np.full((t.size, 2), 0.2)
+    score[::7, 0] = 1.5
+    score[100:120, 1] = 8.0
+    st = run_statistic(t, score, window_s=0.195, cap=10.0)
+    thr = 2.0
+    per_sample = score.max(1)
+    early = first_alarm(t, per_sample, st.smoothed, thr, 0.195)
+    assert early < 0.95  # any sample over 1 in the first window over thr: group 0's noise
+    first = first_alarm(t, per_sample, st.smoothed, thr, 0.195, group_score=score, cap=10.0)
+    assert first == pytest.approx(1.0)
+    assert np.isnan(
+        first_alarm(t, per_sample, st.smoothed, 20.0, 0.195, group_score=score, cap=10.0)
+    )
+
+
 def test_run_mean_statistic_finds_a_persistent_small_deviation() -> None:
     score = np.full((1000, 3), 0.2)
     score[:, 1] = 0.6  # a little high everywhere: no window stands out, the mean does
