@@ -155,7 +155,7 @@ def simulate_run(
         trip = next((f for f in scenario.faults if f.kind == "trip"), None)
         if trip is not None:
             box = world.add_box(*_trip_box(plan, trip, rng))
-        pushes = [f for f in scenario.faults if f.kind == "push"]
+        pushes = [(f, _push_force(f)) for f in scenario.faults if f.kind == "push"]
         q = np.empty((T, q_ref.shape[1]))
         qd = np.empty_like(q)
         effort = np.empty_like(q)
@@ -184,9 +184,9 @@ def simulate_run(
                 contact_s = t - DT  # the contact arose during the last step
             effort[k] = pd_torque(q[k], qd[k], qr, qd_ref[k], tau_fb)
             world.torque_control(effort[k])
-            for f in pushes:
+            for f, force in pushes:
                 if f.onset_s <= t < f.onset_s + f.duration_s:
-                    world.push(np.array([f.value, 0.0, 0.0]))
+                    world.push(force)
             world.step()
     finally:
         world.close()
@@ -205,6 +205,12 @@ def simulate_run(
     return RunResult(
         scenario, seed, t_arr, q, qd, effort, q_ref, bpos, bquat, blin, bang, truth, wrench
     )
+
+
+def _push_force(fault: Fault) -> np.ndarray:
+    """The push's force (3,) N in the world: `value` N along `direction_deg`."""
+    a = np.deg2rad(fault.direction_deg)
+    return np.array([fault.value * np.cos(a), fault.value * np.sin(a), 0.0])
 
 
 def _apply(world: World, fault: Fault) -> None:

@@ -57,7 +57,7 @@ FAULT_KINDS: dict[str, tuple[tuple[str, ...], tuple[str, ...]]] = {
     "encoder_noise": (("joint", "value"), ()),
     "effort_gain": (("joint", "value"), ()),
     "trip": ((), ("step", "height_m", "length_m", "width_m")),
-    "push": (("value",), ("duration_s",)),
+    "push": (("value",), ("duration_s", "direction_deg")),
 }
 
 
@@ -91,6 +91,7 @@ RANGES: dict[str, dict[str, Range]] = {
     "faults": {
         "onset_s": Range(0.0, math.inf, "s", "0 to the walk's length"),
         "duration_s": Range(0.001, 5.0, "s", "one physics step (1 ms) to 5 s"),
+        "direction_deg": Range(-180.0, 180.0, "degrees", "from +x (forward) toward +y (left)"),
         "step": Range(1, 50, "swing", "a swing of the walk: 1 to steps"),
         "height_m": Range(0.005, 0.3, "m", "5 mm to 0.3 m: a 0.4 m box touches the robot at once"),
         "length_m": Range(0.005, 1.0, "m", "5 mm to a stride and more"),
@@ -174,8 +175,10 @@ class Fault:
     height_m: float = 0.06
     length_m: float = 0.04
     width_m: float = 0.16
-    #: push: how long the force acts (s).
+    #: push: how long the force acts (s) and its horizontal direction (degrees from +x, the
+    #: walking direction, toward +y, the robot's left: 90 pushes it to its left).
     duration_s: float = 0.1
+    direction_deg: float = 0.0
 
     def as_table(self) -> dict[str, Any]:
         """The fault as its scenario table: the fields that apply to its kind, plus onset_s."""
@@ -408,7 +411,7 @@ def _parse_fault(where: str, table: Any, steps: int, length_s: float) -> Fault:
                      high=steps, unit=f"the walk has {steps} steps")
         )  # fmt: skip
     # The optional sizes and durations (check_keys kept them to their kind).
-    for key in ("height_m", "length_m", "width_m", "duration_s"):
+    for key in ("height_m", "length_m", "width_m", "duration_s", "direction_deg"):
         if key in table:
             values[key] = float(_bounded(where, key, table[key], bounds[key]))
     return Fault(**values)

@@ -74,6 +74,7 @@ kind = "push"
 value = -150.0
 onset_s = 4.0
 duration_s = 0.2
+direction_deg = 90.0
 """
     sc = parse_scenario(text)
     assert [f.kind for f in sc.faults] == [
@@ -82,7 +83,7 @@ duration_s = 0.2
     assert sc.faults[0].onset_s == 2.0
     assert sc.faults[4].duration_s == 0.2
     assert sc.faults[4].as_table() == {
-        "kind": "push", "value": -150.0, "duration_s": 0.2, "onset_s": 4.0
+        "kind": "push", "value": -150.0, "duration_s": 0.2, "direction_deg": 90.0, "onset_s": 4.0
     }  # fmt: skip
 
 
@@ -131,6 +132,10 @@ BAD = [
     (
         'name = "x"\n[[faults]]\nkind = "push"\nvalue = 10.0\nduration_s = -1\n',
         r"value -1 out of range \[0\.001, 5\] for duration_s \(s\)$",
+    ),
+    (
+        'name = "x"\n[[faults]]\nkind = "push"\nvalue = 10.0\ndirection_deg = 200\n',
+        r"value 200 out of range \[-180, 180\] for direction_deg \(degrees\)$",
     ),
     (
         'name = "x"\n[[faults]]\nkind = "push"\nvalue = 10.0\nonset_s = -1\n',
@@ -344,7 +349,7 @@ def _edges():
         for x in (r.low, r.high):
             yield f'[[faults]]\nkind = "{kind}"\n{extra}value = {x!r}\n', kind
     for key, r in RANGES["faults"].items():
-        kind = "push" if key == "duration_s" else "trip"
+        kind = "push" if key in ("duration_s", "direction_deg") else "trip"
         high = {"onset_s": 17.8, "step": 6}.get(key, r.high)
         for x in (r.low, high):
             yield (

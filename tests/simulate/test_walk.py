@@ -6,12 +6,15 @@ Reduced walks (3 steps, short stands) keep the default run short; the full-lengt
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
-from trajcheck.simulate import JOINT_NAMES, CenterOfMass, simulate_run
+from trajcheck.simulate import JOINT_NAMES, CenterOfMass, load_scenario, simulate_run
 from trajcheck.simulate.controller import EFFORT_LIMITS
 from trajcheck.simulate.gait_quality import gait_quality
+from trajcheck.simulate.run import roll_pitch_yaw
 from trajcheck.simulate.scenario import RecordingOptions
 
 KNEE = JOINT_NAMES.index("l_leg_kny")
@@ -116,3 +119,38 @@ def test_a_fault_with_an_onset_changes_nothing_before_it(sim_run, make_reduced):
     after = slice(before, before + 400)
     assert np.abs(pushed.base_pos[after, 0] - normal.base_pos[after, 0]).max() > 0.005
     assert pushed.truth["fault_onset_s"] == 2.0
+
+
+def _shipped_short(name: str):
+    """The shipped scenario `name` at the reduced length (3 steps, 1.5 s stands)."""
+    short = (("stand_start_s", 1.5), ("stand_end_s", 1.5))
+    return replace(load_scenario(name), steps=3, gait=short)
+
+
+def test_the_recovered_sideways_push_is_ridden_out(sim_run):
+    run, normal = simulate_run(_shipped_short("push_sideways_recovered"), 0), sim_run("normal", 0)
+    assert not run.fell
+    assert run.truth["fault_onset_s"] == 2.3
+    g = gait_quality(run)
+    assert g.sways_with_steps
+    assert abs(g.advance_error) < 0.05
+    # The push shows: the pelvis rolls over twice as far as on a normal walk (0.020 against
+    # 0.006 rad), and is carried to the left (+y) of the same seed's normal walk (13 mm)
+    # within 0.5 s, then comes back; nothing differs before it.
+    roll, roll_normal = (np.abs(roll_pitch_yaw(r.base_quat)[:, 0]) for r in (run, normal))
+    assert 2 * roll_normal.max() < roll.max() < 0.1
+    k = round(2.3 / 0.001)
+    np.testing.assert_array_equal(run.q[:k], normal.q[:k])
+    assert (run.base_pos[k : k + 500, 1] - normal.base_pos[k : k + 500, 1]).max() > 0.008
+    assert abs(run.base_pos[-1, 1]) < 0.01
+
+
+def test_the_hard_sideways_push_makes_the_robot_fall_to_its_left():
+    run = simulate_run(_shipped_short("push_sideways_fall"), 0)
+    assert run.fell
+    assert 2.3 <= run.truth["fall_start_s"] < 2.3 + 1.0
+    assert run.truth["fault_onset_s"] == 2.3
+    rpy = roll_pitch_yaw(run.base_quat)
+    down = np.flatnonzero(np.abs(rpy[:, :2]).max(axis=1) > 0.6)[0]
+    assert abs(rpy[down, 0]) > abs(rpy[down, 1])  # it tips over sideways, not forward or back
+    assert run.base_pos[-1, 1] > 0.5  # to its left (+y), well off the walking line
