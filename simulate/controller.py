@@ -41,6 +41,7 @@ _DT = GaitParams().dt  # s: the plan's step is the physics step
 KD = np.array([min(_gains(n)[1], KD_STEP_RATIO * JOINT_INERTIA[n] / _DT) for n in JOINT_NAMES])
 #: Effort limits (J,) N m: PyBullet does not enforce the URDF's, so the controller does.
 EFFORT_LIMITS = np.array([joint(n).effort for n in JOINT_NAMES])
+_LOWER = -EFFORT_LIMITS
 
 
 def pd_torque(
@@ -49,4 +50,6 @@ def pd_torque(
     """Joint torques (J,) N m from positions q (J,) rad, velocities qd (J,) rad/s, their
     references and the feed-forward tau_ff (J,) N m."""
     tau = tau_ff + KP * (q_ref - q) + KD * (qd_ref - qd)
-    return np.clip(tau, -EFFORT_LIMITS, EFFORT_LIMITS)
+    # np.minimum/np.maximum in place: np.clip's dispatch costs more than the arithmetic here.
+    np.maximum(tau, _LOWER, out=tau)
+    return np.minimum(tau, EFFORT_LIMITS, out=tau)

@@ -57,6 +57,9 @@ _SHIN = np.array(joint("l_leg_aky").xyz)[[0, 2]]
 
 _A, _B = float(np.linalg.norm(_THIGH)), float(np.linalg.norm(_SHIN))
 _KNEE_OFFSET = float(np.arctan2(_THIGH[1], _THIGH[0]) - np.arctan2(_SHIN[1], _SHIN[0]))
+# The same as plain floats for leg_ik_one (numpy scalars cost 5x a float's arithmetic).
+_TX, _TZ = (float(v) for v in _THIGH)
+_SX, _SZ = (float(v) for v in _SHIN)
 
 #: Arms hang by the body; everything not a leg joint holds this pose (rad).
 REST_POSE = {"l_arm_shx": -1.3, "r_arm_shx": 1.3, "l_arm_elx": 0.3, "r_arm_elx": -0.3}
@@ -281,8 +284,8 @@ def leg_ik_one(dx: float, dz: float) -> tuple[float, float, float]:
     cos_delta = min(1.0, max(-1.0, (dx * dx + dz * dz - a * a - b * b) / (2 * a * b)))
     knee = math.acos(cos_delta) - _KNEE_OFFSET
     c, s = math.cos(knee), math.sin(knee)
-    wx = _THIGH[0] + _SHIN[0] * c + _SHIN[1] * s
-    wz = _THIGH[1] - _SHIN[0] * s + _SHIN[1] * c
+    wx = _TX + _SX * c + _SZ * s
+    wz = _TZ - _SX * s + _SZ * c
     hip = math.atan2(wz, wx) - math.atan2(dz, dx)
     hip = (hip + math.pi) % (2 * math.pi) - math.pi
     return hip, knee, -(hip + knee)

@@ -159,11 +159,12 @@ def simulate_run(
         q = np.empty((T, q_ref.shape[1]))
         qd = np.empty_like(q)
         effort = np.empty_like(q)
-        bpos, bquat = np.empty((T, 3)), np.empty((T, 4))
-        blin, bang = np.empty((T, 3)), np.empty((T, 3))
-        # Per foot: contact sums (normal, force, moment about the origin) and the ankle frame.
-        contacts = np.empty((T, 2, 7))
-        ankle_pos, ankle_quat = np.empty((T, 2, 3)), np.empty((T, 2, 4))
+        # One row per step each (one numpy write, not one per quantity): the pelvis's
+        # position, quaternion, linear and angular velocity (13); per foot the contact sums
+        # (normal, force, moment about the origin: 2 x 7), then the ankles' positions (2 x 3)
+        # and quaternions (2 x 4).
+        base_rows = np.empty((T, 13))
+        feet_rows = np.empty((T, 28))
         contact_s = None
         pending = list(physical)
         for k in range(T):
@@ -172,11 +173,9 @@ def simulate_run(
                 _apply(world, pending.pop(0))
             q[k], qd[k] = world.joints()
             pos, orn, lin, ang = world.base()
-            bpos[k], bquat[k], blin[k], bang[k] = pos, orn, lin, ang
+            base_rows[k] = pos + orn + lin + ang
             (left, right), (cl, cr), touched = world.foot_state()
-            contacts[k] = cl, cr
-            ankle_pos[k] = left[0], right[0]
-            ankle_quat[k] = left[1], right[1]
+            feet_rows[k] = cl + cr + left[0] + right[0] + left[1] + right[1]
             qr, tau_fb = balance.step(
                 k, pos, orn, lin, (left[0], right[0]), (cl[0], cr[0]), q_ref[k], tau_ff[k], DT
             )
@@ -191,6 +190,10 @@ def simulate_run(
     finally:
         world.close()
 
+    bpos, bquat, blin, bang = map(np.ascontiguousarray, np.split(base_rows, [3, 7, 10], axis=1))
+    contacts = feet_rows[:, :14].reshape(T, 2, 7)
+    ankle_pos = feet_rows[:, 14:20].reshape(T, 2, 3)
+    ankle_quat = feet_rows[:, 20:].reshape(T, 2, 4)
     t_arr = np.arange(T) * DT
     tilt = np.abs(roll_pitch_yaw(bquat)[:, :2]).max(axis=1)
     fall_s, _ = _fall_start(t_arr, bpos[:, 2], tilt, p.pelvis_height)
