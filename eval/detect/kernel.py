@@ -48,21 +48,6 @@ def _rint(x: float) -> float:
 
 
 @njit(cache=True, nogil=True)
-def _evaluate(coef, g, s, s0, h, n_pieces, r, dr, ddr):
-    """r, r', r'' (per second) of group g's cubic pieces at model time s, into r, dr, ddr."""
-    x = min(max((s - s0) / h, 0.0), float(n_pieces))
-    k = min(math.floor(x), n_pieces - 1)
-    u = x - k
-    inv_h = 1.0 / h
-    inv_h2 = 1.0 / (h * h)
-    for a in range(r.shape[0]):
-        a0, a1, a2, a3 = coef[k, g, a, 0], coef[k, g, a, 1], coef[k, g, a, 2], coef[k, g, a, 3]
-        r[a] = ((a3 * u + a2) * u + a1) * u + a0
-        dr[a] = (((3.0 * a3) * u + 2.0 * a2) * u + a1) * inv_h
-        ddr[a] = ((6.0 * a3) * u + 2.0 * a2) * inv_h2
-
-
-@njit(cache=True, nogil=True)
 def _piece(s, s0, inv_h, n_pieces):
     """(piece k, local coordinate u in [0, 1]) of model time s on the curve's nodes."""
     x = min(max((s - s0) * inv_h, 0.0), float(n_pieces))
@@ -72,20 +57,20 @@ def _piece(s, s0, inv_h, n_pieces):
 
 @njit(cache=True, nogil=True)
 def _value(coef, g, k, u, r):
-    """r of group g's cubic piece k at local coordinate u, into r."""
-    for a in range(r.shape[0]):
+    """r[g] of group g's cubic piece k at local coordinate u, into r (G, d)."""
+    for a in range(r.shape[1]):
         a0, a1, a2, a3 = coef[k, g, a, 0], coef[k, g, a, 1], coef[k, g, a, 2], coef[k, g, a, 3]
-        r[a] = ((a3 * u + a2) * u + a1) * u + a0
+        r[g, a] = ((a3 * u + a2) * u + a1) * u + a0
 
 
 @njit(cache=True, nogil=True)
 def _slopes(coef, g, k, u, inv_h, dr, ddr):
-    """r' and r'' (per second) of group g's cubic piece k at u, into dr, ddr."""
+    """r' and r'' (per second) of group g's cubic piece k at u, into dr[g], ddr[g]."""
     inv_h2 = inv_h * inv_h
-    for a in range(dr.shape[0]):
+    for a in range(dr.shape[1]):
         a1, a2, a3 = coef[k, g, a, 1], coef[k, g, a, 2], coef[k, g, a, 3]
-        dr[a] = (((3.0 * a3) * u + 2.0 * a2) * u + a1) * inv_h
-        ddr[a] = ((6.0 * a3) * u + 2.0 * a2) * inv_h2
+        dr[g, a] = (((3.0 * a3) * u + 2.0 * a2) * u + a1) * inv_h
+        ddr[g, a] = ((6.0 * a3) * u + 2.0 * a2) * inv_h2
 
 
 @njit(cache=True, nogil=True)
@@ -208,13 +193,85 @@ def _calibrated(nlp, tail, g, neg_lk, lk_last, lb):
 
 
 @njit(cache=True, nogil=True)
-def _objective(c2g, s, t, r, alpha, wf):
-    """The projection's objective f(s) = c^2 (s - t)^2 + ||(r(s) - alpha) w||^2 (§5.3)."""
+def _objective(c2g, s, t, r, alpha, wf, g):
+    """Group g's projection objective f(s) = c^2 (s - t)^2 + ||(r(s) - alpha) w||^2 (§5.3);
+    r, alpha, wf: (G, d)."""
     f = c2g * (s - t) ** 2
-    for a in range(r.shape[0]):
-        res = (r[a] - alpha[a]) * wf[a]
+    for a in range(r.shape[1]):
+        res = (r[g, a] - alpha[g, a]) * wf[g, a]
         f += res * res
     return f
+
+
+@njit(cache=True, nogil=True)
+def _project_sample(
+    t, zi, columns, real, c2, offsets, delta, window_s, lo, hi, c_s0, c_h, nodes, coef,
+    newton_steps, tol_s, work, alpha, wf, r, sg,
+):  # fmt: skip
+    """`projection.project` of one sample (model time t, standardised values zi (C,)) onto
+    every group: the coarse grid where it can matter, then Newton, a step kept only where it
+    lowers f, stopping once a step moves s less than tol_s (0: every one of newton_steps).
+    Writes alpha, wf (G, d) the sample's values and weights, sg (G,) the projected times and
+    r (G, d) the curve there; work: (3, G, d) scratch. Group by group in phases (each a loop
+    over the groups), so the groups' independent Newton steps overlap in the CPU."""
+    G, d = columns.shape
+    Kc = nodes.shape[0]
+    n_pieces = Kc - 1
+    inv_h = 1.0 / c_h
+    dr, ddr, rn = work[0], work[1], work[2]
+    off_t = t < lo or t > hi
+    idx0 = int(min(max(_rint((t - c_s0) / c_h), 0.0), Kc - 1.0))
+    s_lo = max(t - window_s, lo)
+    s_hi = min(t + window_s, hi)
+    fg = np.empty(G)
+    active = np.empty(G, np.bool_)
+    for g in range(G):
+        f0 = 0.0
+        for a in range(d):
+            v = zi[columns[g, a]]
+            ok = real[g, a] and not math.isnan(v)
+            wf[g, a] = 1.0 if ok else 0.0
+            alpha[g, a] = v if ok else 0.0
+            diff = nodes[idx0, g, a] - alpha[g, a]
+            f0 += wf[g, a] * diff * diff
+        best = 0.0
+        if f0 >= c2[g] * delta * delta or off_t:
+            best = _coarse(nodes, g, t, alpha[g], wf[g], c2[g], offsets, lo, hi, c_s0, c_h, Kc)
+        s = min(max(t + best, s_lo), s_hi)
+        kp, u = _piece(s, c_s0, inv_h, n_pieces)
+        _value(coef, g, kp, u, r)
+        _slopes(coef, g, kp, u, inv_h, dr, ddr)
+        sg[g] = s
+        fg[g] = _objective(c2[g], s, t, r, alpha, wf, g)
+        active[g] = newton_steps > 0
+    for step_i in range(newton_steps):
+        for g in range(G):
+            if not active[g]:
+                continue
+            s = sg[g]
+            g1 = 2.0 * c2[g] * (s - t)
+            g2 = 2.0 * c2[g]
+            for a in range(d):
+                res = (r[g, a] - alpha[g, a]) * wf[g, a]
+                g1 += 2.0 * res * dr[g, a]
+                g2 += 2.0 * (wf[g, a] * dr[g, a] * dr[g, a] + res * ddr[g, a])
+            step = -g1 / g2 if g2 > 0 else -g1 / (2.0 * c2[g])
+            step = min(max(step, -delta), delta)
+            s_new = min(max(s + step, s_lo), s_hi)
+            kp, u = _piece(s_new, c_s0, inv_h, n_pieces)
+            _value(coef, g, kp, u, rn)
+            f_new = _objective(c2[g], s_new, t, rn, alpha, wf, g)
+            if not f_new < fg[g]:
+                active[g] = False  # nothing changed: every further step would be this one
+                continue
+            moved = abs(s_new - s)
+            sg[g], fg[g] = s_new, f_new
+            for a in range(d):
+                r[g, a] = rn[g, a]
+            if moved < tol_s or step_i == newton_steps - 1:
+                active[g] = False  # converged: a further step moves s by ~ moved^2 / delta
+                continue
+            _slopes(coef, g, kp, u, inv_h, dr, ddr)  # only for a step that follows
 
 
 @njit(cache=True, nogil=True)
@@ -271,18 +328,14 @@ def score_pairs(
     N = tm.shape[0]
     G, d = columns.shape
     J = offsets.shape[0]
-    Kc = nodes.shape[0]
     Ks = mean.shape[0]
-    n_pieces = Kc - 1
     delta = 2.0 * window_s / max(J - 1, 1)
-    inv_h = 1.0 / c_h
     lk_last = -neg_lk[neg_lk.shape[0] - 1]
-    alpha = np.empty(d)
-    wf = np.empty(d)
-    r = np.empty(d)
-    dr = np.empty(d)
-    ddr = np.empty(d)
-    rn = np.empty(d)
+    alpha = np.empty((G, d))
+    wf = np.empty((G, d))
+    r = np.empty((G, d))
+    work = np.empty((3, G, d))
+    sg = np.empty(G)
     u0 = np.empty(d)
     present = np.empty(d, np.bool_)
     n_real = np.zeros(G, np.int64)
@@ -295,63 +348,23 @@ def score_pairs(
     node_of[:] = -1
     for i in range(N):
         t = tm[i]
-        off_t = t < lo or t > hi
         xt = _rint((t - s_s0) / s_h)
         inside_t = xt >= 0 and xt <= Ks - 1
         node_t = int(min(max(xt, 0.0), Ks - 1.0))
-        idx0 = int(min(max(_rint((t - c_s0) / c_h), 0.0), Kc - 1.0))
-        s_lo = max(t - window_s, lo)
-        s_hi = min(t + window_s, hi)
+        _project_sample(
+            t, z[i], columns, real, c2, offsets, delta, window_s, lo, hi, c_s0, c_h, nodes,
+            coef, newton_steps, _NEWTON_TOL_S, work, alpha, wf, r, sg,
+        )  # fmt: skip
         for g in range(G):
-            f0 = 0.0
-            for a in range(d):
-                v = z[i, columns[g, a]]
-                ok = real[g, a] and not math.isnan(v)
-                wf[a] = 1.0 if ok else 0.0
-                alpha[a] = v if ok else 0.0
-                diff = nodes[idx0, g, a] - alpha[a]
-                f0 += wf[a] * diff * diff
-            # Coarse search where it can matter (projection.project).
-            best = 0.0
-            if f0 >= c2[g] * delta * delta or off_t:
-                best = _coarse(nodes, g, t, alpha, wf, c2[g], offsets, lo, hi, c_s0, c_h, Kc)
-            # Newton polish; a step is kept only where it lowers f.
-            s = min(max(t + best, s_lo), s_hi)
-            kp, u = _piece(s, c_s0, inv_h, n_pieces)
-            _value(coef, g, kp, u, r)
-            f = _objective(c2[g], s, t, r, alpha, wf)
-            for step_i in range(newton_steps):
-                if step_i == 0:
-                    _slopes(coef, g, kp, u, inv_h, dr, ddr)
-                g1 = 2.0 * c2[g] * (s - t)
-                g2 = 2.0 * c2[g]
-                for a in range(d):
-                    res = (r[a] - alpha[a]) * wf[a]
-                    g1 += 2.0 * res * dr[a]
-                    g2 += 2.0 * (wf[a] * dr[a] * dr[a] + res * ddr[a])
-                step = -g1 / g2 if g2 > 0 else -g1 / (2.0 * c2[g])
-                step = min(max(step, -delta), delta)
-                s_new = min(max(s + step, s_lo), s_hi)
-                kp, u = _piece(s_new, c_s0, inv_h, n_pieces)
-                _value(coef, g, kp, u, rn)
-                f_new = _objective(c2[g], s_new, t, rn, alpha, wf)
-                if not f_new < f:
-                    break  # nothing changed: every further step would be this one again
-                moved = abs(s_new - s)
-                s, f = s_new, f_new
-                for a in range(d):
-                    r[a] = rn[a]
-                if moved < _NEWTON_TOL_S or step_i == newton_steps - 1:
-                    break  # converged: a further step moves s by ~ moved^2 / delta, nothing
-                _slopes(coef, g, kp, u, inv_h, dr, ddr)  # only for a step that follows
+            s = sg[g]
             # The residual about the local mean at the projected time's node (§5.5).
             xs = _rint((s - s_s0) / s_h)
             inside = xs >= 0 and xs <= Ks - 1
             node = int(min(max(xs, 0.0), Ks - 1.0))
             k = 0
             for a in range(d):
-                present[a] = wf[a] > 0.0
-                u0[a] = alpha[a] - r[a] - mean[node, g, a] if present[a] else 0.0
+                present[a] = wf[g, a] > 0.0
+                u0[a] = alpha[g, a] - r[g, a] - mean[node, g, a] if present[a] else 0.0
                 k += present[a]
             nr = n_runs[node, g]
             known = (
@@ -496,61 +509,18 @@ def project_samples(
     N = tm.shape[0]
     G, d = columns.shape
     J = offsets.shape[0]
-    Kc = nodes.shape[0]
-    n_pieces = Kc - 1
     delta = 2.0 * window_s / max(J - 1, 1)
-    alpha = np.empty(d)
-    wf = np.empty(d)
-    r = np.empty(d)
-    dr = np.empty(d)
-    ddr = np.empty(d)
-    rn = np.empty(d)
-    drn = np.empty(d)
-    ddrn = np.empty(d)
+    alpha = np.empty((G, d))
+    wf = np.empty((G, d))
+    r = np.empty((G, d))
+    work = np.empty((3, G, d))
+    sg = np.empty(G)
     for i in range(N):
-        t = tm[i]
-        off_t = t < lo or t > hi
-        idx0 = int(min(max(_rint((t - c_s0) / c_h), 0.0), Kc - 1.0))
-        s_lo = max(t - window_s, lo)
-        s_hi = min(t + window_s, hi)
+        _project_sample(
+            tm[i], z[i], columns, real, c2, offsets, delta, window_s, lo, hi, c_s0, c_h, nodes,
+            coef, newton_steps, 0.0, work, alpha, wf, r, sg,
+        )  # fmt: skip
         for g in range(G):
-            f0 = 0.0
+            s_out[i, g] = sg[g]
             for a in range(d):
-                v = z[i, columns[g, a]]
-                ok = real[g, a] and not math.isnan(v)
-                wf[a] = 1.0 if ok else 0.0
-                alpha[a] = v if ok else 0.0
-                diff = nodes[idx0, g, a] - alpha[a]
-                f0 += wf[a] * diff * diff
-            best = 0.0
-            if f0 >= c2[g] * delta * delta or off_t:
-                best = _coarse(nodes, g, t, alpha, wf, c2[g], offsets, lo, hi, c_s0, c_h, Kc)
-            s = min(max(t + best, s_lo), s_hi)
-            _evaluate(coef, g, s, c_s0, c_h, n_pieces, r, dr, ddr)
-            f = c2[g] * (s - t) ** 2
-            for a in range(d):
-                res = (r[a] - alpha[a]) * wf[a]
-                f += res * res
-            for _ in range(newton_steps):
-                g1 = 2.0 * c2[g] * (s - t)
-                g2 = 2.0 * c2[g]
-                for a in range(d):
-                    res = (r[a] - alpha[a]) * wf[a]
-                    g1 += 2.0 * res * dr[a]
-                    g2 += 2.0 * (wf[a] * dr[a] * dr[a] + res * ddr[a])
-                step = -g1 / g2 if g2 > 0 else -g1 / (2.0 * c2[g])
-                step = min(max(step, -delta), delta)
-                s_new = min(max(s + step, s_lo), s_hi)
-                _evaluate(coef, g, s_new, c_s0, c_h, n_pieces, rn, drn, ddrn)
-                f_new = c2[g] * (s_new - t) ** 2
-                for a in range(d):
-                    res = (rn[a] - alpha[a]) * wf[a]
-                    f_new += res * res
-                if not f_new < f:
-                    break  # every further step would be this one again (projection.project)
-                s, f = s_new, f_new
-                for a in range(d):
-                    r[a], dr[a], ddr[a] = rn[a], drn[a], ddrn[a]
-            s_out[i, g] = s
-            for a in range(d):
-                e_out[i, g, a] = alpha[a] - r[a] if wf[a] > 0.0 else math.nan
+                e_out[i, g, a] = alpha[g, a] - r[g, a] if wf[g, a] > 0.0 else math.nan

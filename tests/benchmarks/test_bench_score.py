@@ -74,12 +74,13 @@ def _machine() -> str:
             f"CPUs, load average {load[0]:.1f} (shared machine)")  # fmt: skip
 
 
-def _best(fn: object, repeat: int = 3) -> float:
+def _best(fn: object, repeat: int = 3, clock: object = time.perf_counter) -> float:
+    """The least of `repeat` timings of fn() on `clock` (wall time; time.thread_time: CPU)."""
     times = []
     for _ in range(repeat):
-        t0 = time.perf_counter()
+        t0 = clock()  # type: ignore[operator]
         fn()  # type: ignore[operator]
-        times.append(time.perf_counter() - t0)
+        times.append(clock() - t0)  # type: ignore[operator]
     return min(times)
 
 
@@ -153,7 +154,9 @@ def test_torch_compile_vs_numba_kernel(bench: dict[str, Path]) -> None:
             "torch.compile": lambda: compiled(m, t, z, tails="table"),
             "numba kernel": lambda: kernel_pieces(m, t, z),
         }
-        cpu = {name: _best_cpu(fn) for name, fn in fns.items()}
+        for fn in fns.values():
+            fn()  # warm-up
+        cpu = {name: _best(fn, clock=time.thread_time) for name, fn in fns.items()}
     finally:
         torch.set_num_threads(threads)
     print(f"\nmachine: {_machine()}; one run ({len(t)} samples), CPU time, 1 torch thread, "
@@ -162,16 +165,6 @@ def test_torch_compile_vs_numba_kernel(bench: dict[str, Path]) -> None:
           f"{diff:.1e}")  # fmt: skip
     print("; ".join(f"{name} {v * 1e3:.0f} ms" for name, v in cpu.items()))
     assert diff <= 1e-9
-
-
-def _best_cpu(fn: object, repeat: int = 3) -> float:
-    fn()  # type: ignore[operator]
-    times = []
-    for _ in range(repeat):
-        t0 = time.thread_time()
-        fn()  # type: ignore[operator]
-        times.append(time.thread_time() - t0)
-    return min(times)
 
 
 _CHILD = """
