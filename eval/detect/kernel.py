@@ -48,9 +48,10 @@ def _rint(x: float) -> float:
 
 
 @njit(cache=True, nogil=True)
-def _piece(s, s0, inv_h, n_pieces):
-    """(piece k, local coordinate u in [0, 1]) of model time s on the curve's nodes."""
-    x = min(max((s - s0) * inv_h, 0.0), float(n_pieces))
+def _piece(s, s0, h, n_pieces):
+    """(piece k, local coordinate u in [0, 1]) of model time s on the curve's nodes (the
+    arithmetic of `curve.piece`, so that the iterates round as the torch path's do)."""
+    x = min(max((s - s0) / h, 0.0), float(n_pieces))
     k = min(math.floor(x), n_pieces - 1)
     return int(k), x - k
 
@@ -64,13 +65,14 @@ def _value(coef, g, k, u, r):
 
 
 @njit(cache=True, nogil=True)
-def _slopes(coef, g, k, u, inv_h, dr, ddr):
-    """r' and r'' (per second) of group g's cubic piece k at u, into dr[g], ddr[g]."""
-    inv_h2 = inv_h * inv_h
+def _slopes(coef, g, k, u, h, dr, ddr):
+    """r' and r'' (per second) of group g's cubic piece k at u, into dr[g], ddr[g] (the
+    arithmetic of `curve.horner`)."""
+    h2 = h * h
     for a in range(dr.shape[1]):
         a1, a2, a3 = coef[k, g, a, 1], coef[k, g, a, 2], coef[k, g, a, 3]
-        dr[g, a] = (((3.0 * a3) * u + 2.0 * a2) * u + a1) * inv_h
-        ddr[g, a] = ((6.0 * a3) * u + 2.0 * a2) * inv_h2
+        dr[g, a] = (((3.0 * a3) * u + 2.0 * a2) * u + a1) / h
+        ddr[g, a] = ((6.0 * a3) * u + 2.0 * a2) / h2
 
 
 @njit(cache=True, nogil=True)
@@ -195,12 +197,12 @@ def _calibrated(nlp, tail, g, neg_lk, lk_last, lb):
 @njit(cache=True, nogil=True)
 def _objective(c2g, s, t, r, alpha, wf, g):
     """Group g's projection objective f(s) = c^2 (s - t)^2 + ||(r(s) - alpha) w||^2 (§5.3);
-    r, alpha, wf: (G, d)."""
-    f = c2g * (s - t) ** 2
+    r, alpha, wf: (G, d). Summed as `projection.project` sums it (the members first)."""
+    acc = 0.0
     for a in range(r.shape[1]):
         res = (r[g, a] - alpha[g, a]) * wf[g, a]
-        f += res * res
-    return f
+        acc += res * res
+    return c2g * (s - t) ** 2 + acc
 
 
 @njit(cache=True, nogil=True)
@@ -217,7 +219,6 @@ def _project_sample(
     G, d = columns.shape
     Kc = nodes.shape[0]
     n_pieces = Kc - 1
-    inv_h = 1.0 / c_h
     dr, ddr, rn = work[0], work[1], work[2]
     off_t = t < lo or t > hi
     idx0 = int(min(max(_rint((t - c_s0) / c_h), 0.0), Kc - 1.0))
@@ -238,9 +239,9 @@ def _project_sample(
         if f0 >= c2[g] * delta * delta or off_t:
             best = _coarse(nodes, g, t, alpha[g], wf[g], c2[g], offsets, lo, hi, c_s0, c_h, Kc)
         s = min(max(t + best, s_lo), s_hi)
-        kp, u = _piece(s, c_s0, inv_h, n_pieces)
+        kp, u = _piece(s, c_s0, c_h, n_pieces)
         _value(coef, g, kp, u, r)
-        _slopes(coef, g, kp, u, inv_h, dr, ddr)
+        _slopes(coef, g, kp, u, c_h, dr, ddr)
         sg[g] = s
         fg[g] = _objective(c2[g], s, t, r, alpha, wf, g)
         active[g] = newton_steps > 0
@@ -249,16 +250,21 @@ def _project_sample(
             if not active[g]:
                 continue
             s = sg[g]
-            g1 = 2.0 * c2[g] * (s - t)
-            g2 = 2.0 * c2[g]
+            # Summed as projection.project sums them (the members first), so that the
+            # iterates round alike: where Newton is ill-conditioned (far from the curve)
+            # rounding differences grow to 1e-6 in score.
+            s1 = 0.0
+            s2 = 0.0
             for a in range(d):
                 res = (r[g, a] - alpha[g, a]) * wf[g, a]
-                g1 += 2.0 * res * dr[g, a]
-                g2 += 2.0 * (wf[g, a] * dr[g, a] * dr[g, a] + res * ddr[g, a])
+                s1 += res * dr[g, a]
+                s2 += wf[g, a] * dr[g, a] * dr[g, a] + res * ddr[g, a]
+            g1 = 2.0 * c2[g] * (s - t) + 2.0 * s1
+            g2 = 2.0 * c2[g] + 2.0 * s2
             step = -g1 / g2 if g2 > 0 else -g1 / (2.0 * c2[g])
             step = min(max(step, -delta), delta)
             s_new = min(max(s + step, s_lo), s_hi)
-            kp, u = _piece(s_new, c_s0, inv_h, n_pieces)
+            kp, u = _piece(s_new, c_s0, c_h, n_pieces)
             _value(coef, g, kp, u, rn)
             f_new = _objective(c2[g], s_new, t, rn, alpha, wf, g)
             if not f_new < fg[g]:
@@ -271,7 +277,7 @@ def _project_sample(
             if moved < tol_s or step_i == newton_steps - 1:
                 active[g] = False  # converged: a further step moves s by ~ moved^2 / delta
                 continue
-            _slopes(coef, g, kp, u, inv_h, dr, ddr)  # only for a step that follows
+            _slopes(coef, g, kp, u, c_h, dr, ddr)  # only for a step that follows
 
 
 @njit(cache=True, nogil=True)

@@ -126,7 +126,7 @@ def test_fused_kernel_scores_equal_the_torch_oracle(
     detector: Detector, lakes: tuple[Path, Path]
 ) -> None:
     """Every sample's score of the fused CPU kernel (and of the torch path with the tail table)
-    equals the torch path with scipy's tail probabilities to 5e-6, on simulated walks with
+    equals the torch path with scipy's tail probabilities to 1e-6, on simulated walks with
     faults and a fall, as recorded and with 30 % of one knee's samples missing."""
     import torch
 
@@ -150,7 +150,7 @@ def test_fused_kernel_scores_equal_the_torch_oracle(
                 worst = max(worst, float(np.nanmax(np.abs(a - b))))
         compared += int(np.isfinite(ref.group_score).sum())
     assert compared > 10_000
-    # The 3D walker's runs (issue 12): 3.2e-6, at a channel excess of 4.48 (7e-7 relative);
-    # the planar walker's runs: within 2.9e-7. The tail table alone is within 6e-8 of scipy
-    # there, so the rest comes from elsewhere in the kernel (not found; see the issue).
-    assert worst <= 5e-6
+    # The 3D walker's runs: 6.2e-8 (3.3e-6 while the kernel's Newton summed in another order:
+    # far from the curve Newton is ill-conditioned there and rounding grew; it now rounds as
+    # projection.project does). The planar walker's runs: within 2.9e-7.
+    assert worst <= 1e-6
