@@ -31,9 +31,10 @@ FAULTS: tuple[tuple[str, str, str, float, str], ...] = (
 )
 #: Runs per fault (TRAJCHECK_BENCH_ATTR_RUNS overrides it, e.g. 3 on a crowded machine).
 RUNS_PER_FAULT = int(os.environ.get("TRAJCHECK_BENCH_ATTR_RUNS", "5"))
-#: Seeds new to this study (the other benchmarks and tests use others).
-SEED_TRAIN, SEED_HELD, SEED_FAULT, SEED_FALL = 25001, 25002, 25100, 25003
-N_TRAIN, N_HELD, N_FALL = 20, 10, 5
+#: Seeds new to this study (the other benchmarks and tests use others): the 3D walker's study
+#: (docs/method.md §7.2); the planar walker's used 25001, 25002, 25100, 25003, 20 training walks.
+SEED_TRAIN, SEED_HELD, SEED_FAULT, SEED_FALL = 35001, 35002, 35100, 35003
+N_TRAIN, N_HELD, N_FALL = 10, 10, 5
 #: The detector is fitted on the first FIT_RUNS training walks, every EVERY-th sample (1 kHz ->
 #: 200 Hz, as the suite's acceptance test), to fit and score on a crowded 2-core machine.
 FIT_RUNS = int(os.environ.get("TRAJCHECK_BENCH_ATTR_FIT_RUNS", "10"))
