@@ -102,19 +102,16 @@ class Balancer:
 
     def __post_init__(self) -> None:
         # The per-step loop reads plain floats: numpy's per-element indexing costs more than
-        # the arithmetic (docs/benchmarks.md#simulator).
-        self._rows = list(
-            zip(
-                self.stance.tolist(),
-                self.support.tolist(),
-                self.rel_ref.tolist(),
-                self.rel_ref_v.tolist(),
-                self.share.tolist(),
-                self.legs.tolist(),
-                self.level.tolist(),
-                strict=True,
-            )
-        )
+        # the arithmetic. One flat list of floats, not a list of rows: floats are not tracked
+        # by the garbage collector, while ~80 000 row lists and tuples per run set off one full
+        # collection of the whole heap per walk (0.16-0.27 s, 6-10 % of a 10 s walk; measured,
+        # docs/benchmarks.md#simulator).
+        T = len(self.stance)
+        cols = (self.stance, self.support, self.rel_ref, self.rel_ref_v, self.share,
+                self.legs, self.level)  # fmt: skip
+        table = np.concatenate([np.reshape(c, (T, -1)).astype(float) for c in cols], axis=1)
+        self._width = table.shape[1]
+        self._flat = table.ravel().tolist()
 
     def step(
         self,
@@ -134,7 +131,10 @@ class Balancer:
         velocity; feet: left and right ankle positions (x, y, ...) m; forces: (2,) N normal
         forces on the left and right foot.
         """
-        stance, (wl, wr), (ref_x, ref_y), (ref_vx, ref_vy), share, legs, level = self._rows[k]
+        n = self._width
+        row = self._flat[k * n : (k + 1) * n]
+        stance, wl, wr, ref_x, ref_y, ref_vx, ref_vy, share, lx, lz, rx, rz, lvl_l, lvl_r = row
+        level = (lvl_l, lvl_r)
         (left_x, left_y, *_), (right_x, right_y, *_) = feet
         e = pelvis[0] - left_x * wl - right_x * wr - ref_x
         ed = pelvis_v[0] - ref_vx
@@ -144,7 +144,6 @@ class Balancer:
         dF_ref = (2 * share - 1) * (forces[0] + forces[1]) if stance == 0 else dF
         self.dz += sim_dt * (FFDC_GAIN * (dF - dF_ref) - self.dz / FFDC_TAU)
         qr = q_ref.copy()
-        (lx, lz), (rx, rz) = legs
         lz, rz = lz + self.dz / 2, rz - self.dz / 2
         if level[0] or level[1]:
             # Small angles: the sole's roll is the pelvis's plus hpx + akx, its pitch the
