@@ -176,13 +176,15 @@ def explain_joints(
     channels: list[str],
     t: np.ndarray,
     y: np.ndarray,
+    offset_s: float,
 ) -> list[JointEvidence] | None:
     """Joints ranked by the fault hypothesis that explains the run's deviation best at each
     (`hypotheses`, docs/method.md §7.2), most likely cause first; None where the model has no
     torque residual channel (then `rank_joints` ranks).
 
     model: the detector's scoring model; excess: (N, C) each channel's own score (NaN where
-    unknown); channels: (C,) names; t: (N,) s; y: (N, C) the run's raw values. The hypotheses
+    unknown); channels: (C,) names; t: (N,) s; y: (N, C) the run's raw values; offset_s: its
+    registration offset, seconds (the scorer's). The hypotheses
     are fitted on every known row (at most MAX_FIT_ROWS, evenly spaced), not only the alarm's:
     a fault present from the start acts on every row. A joint's score is its best hypothesis's
     explained sum of squares; hypotheses that explain nothing are left out.
@@ -197,7 +199,7 @@ def explain_joints(
         keep = np.zeros_like(known)
         keep[idx[np.linspace(0, len(idx) - 1, MAX_FIT_ROWS).round().astype(int)]] = True
         known = keep
-    d, band = deviation(model, t, y)
+    d, band = deviation(model, t, y, offset_s)
     specs = signatures(channels, t, y, d, known)
     found: dict[str, JointEvidence] = {}
     kinds = {j: {k: float(np.nansum(np.maximum(excess[known, c] - 1, 0))) for k, c in cols.items()}
@@ -220,13 +222,15 @@ def top_joints(
     *,
     model: ScoringModel | None = None,
     y: np.ndarray | None = None,
+    offset_s: float | None = None,
 ) -> tuple[list[str], list[float]]:
     """The first `top` joints and their scores (SCORES/runs.parquet's `top_joints`,
-    `top_joint_scores`): by `explain_joints` where the model and the run's values y (N, C)
-    are given and the model has torque residuals, else by `rank_joints`."""
+    `top_joint_scores`): by `explain_joints` where the model, the run's values y (N, C) and
+    its registration offset (seconds) are given and the model has torque residuals, else by
+    `rank_joints`."""
     ranked = None
-    if model is not None and y is not None:
-        ranked = explain_joints(model, excess, channels, t, y)
+    if model is not None and y is not None and offset_s is not None:
+        ranked = explain_joints(model, excess, channels, t, y, offset_s)
     if ranked is None:
         ranked = rank_joints(excess, channels, rows, t)
     ranked = ranked[:top]

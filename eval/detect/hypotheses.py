@@ -31,8 +31,6 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import torch
 
-from trajcheck.eval.detect.alignment import register_offset
-
 if TYPE_CHECKING:
     from trajcheck.eval.detect.scoring import ScoringModel
 
@@ -78,24 +76,23 @@ class Explanation:
     share: float
 
 
-def deviation(model: ScoringModel, t: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def deviation(
+    model: ScoringModel, t: np.ndarray, y: np.ndarray, offset_s: float
+) -> tuple[np.ndarray, np.ndarray]:
     """The run's signed deviation from the normal mean and the normal band, per channel.
 
-    t: (N,) s; y: (N, C) raw values (NaN = missing). Returns d: (N, C) (value - normal mean) /
-    local standard deviation at the run's registered model time (§5.7; not projected per
-    group as scoring does, §5.3: a projection in time would absorb part of a fault's
-    signature into a time shift); band: (N, C) one local standard deviation in the channel's
-    raw units. NaN where unknown.
+    t: (N,) s; y: (N, C) raw values (NaN = missing); offset_s: the run's registration offset,
+    seconds (model time = t + offset_s: the scorer's, `RunScores.offset_s`). Returns d: (N, C)
+    (value - normal mean) / local standard deviation at the run's registered model time
+    (§5.7; not projected per group as scoring does, §5.3: a projection in time would absorb
+    part of a fault's signature into a time shift); band: (N, C) one local standard deviation
+    in the channel's raw units. NaN where unknown.
     """
     cpu = model.to("cpu") if model.mean.device.type != "cpu" else model
     st = cpu.stats
     tt = torch.as_tensor(t, dtype=torch.float64)
     z = (torch.as_tensor(y, dtype=torch.float64) - cpu.mean) / cpu.scale
-    offset = register_offset(
-        cpu.register_curve, tt, z[:, cpu.register_columns],
-        max_offset_s=cpu.max_offset_s, support=cpu.support,
-    )  # fmt: skip
-    tm = tt + offset
+    tm = tt + offset_s
     value = cpu.curve.evaluate(tm)[0]  # (N, C) the normal mean curve
     node, inside = st.node(tm)
     cols, mask = cpu.columns.numpy(), cpu.mask.numpy()

@@ -495,8 +495,9 @@ def _run_row(
     # top_joints reads max(excess - 1, 0) and which values are known only: the same on
     # excess.above as in full (§7).
     joints, joint_scores = top_joints(
-        rs.excess.above, det.channels_, rows, t, top, model=det.scoring_model_, y=y
-    )
+        rs.excess.above, det.channels_, rows, t, top,
+        model=det.scoring_model_, y=y, offset_s=rs.offset_s,
+    )  # fmt: skip
     return {
         "run_id": run_id,
         "verdict": verdict,
