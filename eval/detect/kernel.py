@@ -23,7 +23,7 @@ from numba import njit
 
 from trajcheck.eval.detect.tails import neg_log_sf, neg_log_sf_rows
 
-__all__ = ["CRIT_MARGIN", "channel_excess", "project_samples", "score_pairs", "score_samples"]
+__all__ = ["CRIT_MARGIN", "channel_excess", "project_samples", "score_pairs"]
 
 #: A channel's excess is read off the table where it may exceed 1 - this (`score_pairs`): far
 #: above the table's error (<= 1.2e-7 in score), so every excess > 1 is read.
@@ -281,14 +281,15 @@ def _project_sample(
 
 
 @njit(cache=True, nogil=True)
-def score_samples(
+def score_pairs(
     tm, z, columns, real, c2, offsets, window_s, lo, hi,
     c_s0, c_h, nodes, coef,
     s_s0, s_h, mean, precision, cov, n_runs, dof, dof_channel, min_runs,
-    tail, neg_lk, lb, newton_steps, lam0, table, rows_g, w_g, rows_c, w_c,
-    group_score, channel_excess,
+    tail, neg_lk, lb, newton_steps, lam0, table, rows_g, w_g, rows_c, w_c, crit,
+    group_score, excess_above, zz, node_of,
 ):  # fmt: skip
-    """Score one run's samples, writing group_score (N, G) and channel_excess (N, C).
+    """Score one run's samples, reading a channel's excess off the table only where it can
+    be > 1.
 
     tm: (N,) model time (t + registration offset), seconds. z: (N, C) standardised values,
     NaN = missing. columns, real: (G, d) member channel indices and whether real. c2: (G,)
@@ -299,33 +300,10 @@ def score_samples(
     tail: (G, J') log calibrated tail at the knots, neg_lk: (J',) -log knots (increasing),
     lb: log beta. lam0, table: `tails.tail_table()`. rows_g, w_g: (Ks, G), (Ks, G, 4) the
     table rows of each node's group law with all members present (`tails.node_rows`; -1: none);
-    rows_c, w_c: (Ks, G, d), (Ks, G, d, 4) those of each channel's own law. Outputs NaN where
-    unknown. `score_pairs` with every channel's excess read off the table.
-    """
-    N, C = z.shape
-    zz = np.empty((N, C))
-    node_of = np.empty((N, columns.shape[0]), np.int32)
-    score_pairs(
-        tm, z, columns, real, c2, offsets, window_s, lo, hi, c_s0, c_h, nodes, coef,
-        s_s0, s_h, mean, precision, cov, n_runs, dof, dof_channel, min_runs,
-        tail, neg_lk, lb, newton_steps, lam0, table, rows_g, w_g, rows_c, w_c, -1.0,
-        group_score, channel_excess, zz, node_of,
-    )  # fmt: skip
-
-
-@njit(cache=True, nogil=True)
-def score_pairs(
-    tm, z, columns, real, c2, offsets, window_s, lo, hi,
-    c_s0, c_h, nodes, coef,
-    s_s0, s_h, mean, precision, cov, n_runs, dof, dof_channel, min_runs,
-    tail, neg_lk, lb, newton_steps, lam0, table, rows_g, w_g, rows_c, w_c, crit,
-    group_score, excess_above, zz, node_of,
-):  # fmt: skip
-    """`score_samples` that reads a channel's excess off the table only where it can be > 1.
-
-    Arguments as `score_samples`'s, and crit: a z^2 below which no channel's excess reaches
-    1 - CRIT_MARGIN (`scoring._channel_crit`; negative: always read the table). Writes
-    group_score (N, G); excess_above (N, C): each channel's excess where z^2 > crit (so
+    rows_c, w_c: (Ks, G, d), (Ks, G, d, 4) those of each channel's own law. crit: a z^2 below
+    which no channel's excess reaches 1 - CRIT_MARGIN (`scoring._channel_crit`; negative:
+    always read the table). Outputs NaN where unknown. Writes group_score (N, G);
+    excess_above (N, C): each channel's excess where z^2 > crit (so
     wherever it exceeds 1), 0 where known and below (there max(excess - 1, 0) = 0 too), NaN
     where unknown; zz (N, C): z^2 where the excess is known, NaN elsewhere; node_of (N, G):
     the statistics node of each known pair, -1 where unknown. `channel_excess` turns zz and
@@ -429,7 +407,7 @@ def _channel_excess(zz, vc, il, wc, lam0, table, lb):
 @njit(cache=True, nogil=True)
 def channel_excess(zz, node_of, columns, dof_channel, rows_c, w_c, lam0, table, lb, out):
     """Every channel's excess score (N, C) into out from `score_pairs`' zz and node_of (the
-    values `score_samples` writes; NaN where unknown)."""
+    values a full read of the table would give; NaN where unknown)."""
     N = zz.shape[0]
     G, d = columns.shape
     out[:] = np.nan
@@ -506,7 +484,7 @@ def project_samples(
     writing s_out (N, G) projected model time (seconds) and e_out (N, G, d) the residual
     alpha - r(s) (NaN where the channel is missing or not a real member).
 
-    Arguments as `score_samples` (tm (N,) model time, z (N, C) standardised values, the
+    Arguments as `score_pairs` (tm (N,) model time, z (N, C) standardised values, the
     grouped curve nodes (K, G, d) and coef (K - 1, G, d, 4)); the same coarse search and
     Newton polish (every one of the newton_steps, as `projection.project`: no early stop), so
     the training samples of a fit (`Detector` fit step 3) are projected as scoring projects a

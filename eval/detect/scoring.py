@@ -100,7 +100,7 @@ class ScoringModel:
         object.__setattr__(self, "_kernel", None)
 
     def kernel_arrays(self) -> dict[str, np.ndarray]:
-        """The model as contiguous numpy arrays for `kernel.score_samples` (CPU; built once)."""
+        """The model as contiguous numpy arrays for `kernel.score_pairs` (CPU; built once)."""
         if self._kernel is None:
             object.__setattr__(self, "_kernel", _kernel_arrays(self))
         return self._kernel  # type: ignore[return-value]
@@ -118,7 +118,7 @@ class ScoringModel:
 
 
 def _kernel_arrays(model: ScoringModel) -> dict[str, np.ndarray]:
-    """ScoringModel -> `kernel.score_samples`' arrays (float64 / int64 / bool, C order)."""
+    """ScoringModel -> `kernel.score_pairs`' arrays (float64 / int64 / bool, C order)."""
     st, gc = model.stats, model.grouped
     G, d = gc.shape
     K = gc.n_nodes
@@ -228,7 +228,7 @@ def score_run(
 ) -> RunScores:
     """Score one run. t: (N,) seconds, sorted; y: (N, C) raw channel values, NaN = missing.
 
-    path: "kernel" (the fused CPU kernel, `kernel.score_samples`), "torch" (whole-run tensors
+    path: "kernel" (the fused CPU kernel, `kernel.score_pairs`), "torch" (whole-run tensors
     with the tail table, on the model's device: CUDA's path), "reference" (the torch path with
     scipy's tail probabilities: the oracle the others are tested against), or "auto" (the
     kernel on CPU, torch elsewhere).

@@ -44,7 +44,7 @@ __all__ = [
 LOG_P_FLOOR = -math.log(1e-300)
 
 # numba's cache (cache=True) keys a compiled function on its own file only: kernel.py's
-# compiled score_samples inlines these functions and constants, so after changing them here,
+# compiled score_pairs inlines these functions and constants, so after changing them here,
 # touch kernel.py (or remove eval/detect/__pycache__/*.nb*) or it keeps the old ones.
 
 #: Grid steps in mu = log(1/m + U0) and in sqrt(q); smallest m on the table (below: exact).

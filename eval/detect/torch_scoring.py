@@ -5,7 +5,7 @@ trajcheck always has: register the run, project each group onto the model curve,
 Mahalanobis distance of the residual to the local residual distribution (eq. 22), whether each
 (sample, group) can be judged, the predictive tail probability and its leave-one-out map, and each
 channel's own excess score. tails="scipy" reads the tail probabilities from scipy on the CPU (the
-oracle the fused CPU kernel, `kernel.score_samples`, is tested against); tails="table" from
+oracle the fused CPU kernel, `kernel.score_pairs`, is tested against); tails="table" from
 `tails.neg_log_sf_torch` on the tensors' own device (the GPU path: nothing leaves the device
 until the scores are done).
 """
